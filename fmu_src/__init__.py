@@ -1,0 +1,1 @@
+"""The controller of the paper (ISMC + interval predictor + LMI state feedback + MPC) and the FMU sources."""
