@@ -211,8 +211,7 @@ class Scenario:
             d2=profiles[1], reference_spec=dict(data["reference"]), pose0=pose0,
             interval_half_width=half_width, gamma=gamma, horizon=horizon, prediction_step=pred_step,
             application_time=app_time, W0=weights["W0"], W1=weights["W1"], W2=weights["W2"], epsilon=epsilon,
-            reference_bounds={k: bounds[k] for k in ("v_d_min", "v_d_max", "omega_d_max", "t_v_d_min",
-                                                     "t_v_d_max", "t_omega_d_max")},
+            reference_bounds=bounds,
         )
 
     @classmethod
