@@ -1,0 +1,160 @@
+"""The ``unicycle-cosim`` command line: design, build, run, check.
+
+Exit status of ``run``: 0 all constraints held, 3 a constraint was violated (0 with --allow-violations),
+2 bad arguments or scenario, 1 an FMU or solver error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import warnings
+from pathlib import Path
+
+from fmu_src.design import DEFAULT_VARIANT, VARIANTS, design as make_design
+from fmu_src.scenario import ScenarioError
+
+from .api import MASTERS, resolve_scenario, run
+
+EXIT_OK, EXIT_FMU, EXIT_USAGE, EXIT_VIOLATION = 0, 1, 2, 3
+
+
+def _progress_bar(quiet: bool, desc: str):
+    if quiet:
+        return None, lambda: None
+    from tqdm import tqdm
+
+    bar = tqdm(total=100, desc=desc, unit="%", leave=False, file=sys.stderr,
+               bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed}<{remaining}")
+    state = {"last": 0}
+
+    def update(done, total):
+        pct = int(100 * done / max(total, 1))
+        if pct > state["last"]:
+            bar.update(pct - state["last"])
+            state["last"] = pct
+
+    return update, bar.close
+
+
+def _add_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", default="paper", help="preset name or TOML file (default: paper)")
+    p.add_argument("--variant", default=DEFAULT_VARIANT, choices=VARIANTS, help="controller variant")
+    p.add_argument("--quiet", action="store_true", help="no progress bar, no text summary")
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="unicycle-cosim", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("design", help="run the offline design and write the design JSON")
+    _add_common(p)
+    p.add_argument("--out", help="JSON file (default: results/<scenario>-<variant>/design.json)")
+
+    p = sub.add_parser("build", help="build the reference, controller and plant FMUs")
+    _add_common(p)
+    p.add_argument("--out-dir", default="build/fmus", help="where the FMUs are written (default: build/fmus)")
+
+    p = sub.add_parser("run", help="run the closed loop (FMU co-simulation by default)")
+    _add_common(p)
+    p.add_argument("--in-process", action="store_true", help="plain Python loop instead of the FMUs")
+    p.add_argument("--master", default="gauss-seidel", choices=MASTERS, help="co-simulation master algorithm")
+    p.add_argument("--stop-time", type=float, help="override the scenario's stop time [s]")
+    p.add_argument("--step", type=float, help="override the scenario's step size [s]")
+    p.add_argument("--out", help="results folder (default: results/<scenario>-<variant>/)")
+    p.add_argument("--fmu-dir", default="build/fmus", help="FMUs to use (built if missing or stale)")
+    p.add_argument("--allow-violations", action="store_true", help="exit 0 even if a constraint is violated")
+
+    p = sub.add_parser("check", help="FMI compliance checks on FMUs; exit status = number of problems")
+    p.add_argument("fmus", nargs="+", help="FMU files")
+    return ap
+
+
+def _fail(code: int, message: str) -> int:
+    print(f"unicycle-cosim: error: {message}", file=sys.stderr)
+    return code
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    warnings.simplefilter("ignore") if getattr(args, "quiet", False) else None
+    try:
+        if args.command == "design":
+            return _design(args)
+        if args.command == "run":
+            return _run(args)
+        if args.command == "build":
+            from .fmus import build_all
+
+            sc = resolve_scenario(args.scenario)
+            paths = build_all(sc, args.variant, Path(args.out_dir), quiet=args.quiet)
+            for p in paths:
+                print(p)
+            return EXIT_OK
+        if args.command == "check":
+            from .compliance import check_fmus
+
+            return min(check_fmus(args.fmus), 255)
+    except ScenarioError as exc:
+        return _fail(EXIT_USAGE, f"bad scenario: {exc}")
+    except ValueError as exc:
+        return _fail(EXIT_USAGE, str(exc))
+    except Exception as exc:  # FMU, solver or file errors
+        return _fail(EXIT_FMU, f"{type(exc).__name__}: {exc}")
+    return EXIT_OK
+
+
+def _default_out(scenario, variant) -> Path:
+    return Path("results") / f"{scenario.name}-{variant}"
+
+
+def _design(args) -> int:
+    sc = resolve_scenario(args.scenario)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        d = make_design(sc, args.variant)
+    out = Path(args.out) if args.out else _default_out(sc, args.variant) / "design.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    d.to_json(out)
+    if not args.quiet:
+        for w in caught:
+            print(f"warning: {w.message}", file=sys.stderr)
+        ism, lm = d.ismc, d.lmi
+        print(f"variant {d.variant}: vbar_d {d.reference_bounds['v_d_max']:.4f}, wbar_d "
+              f"{d.reference_bounds['omega_d_max']:.4f}, F_max {ism['F_max']:.4f}, A_max {ism['A_max']:.4f}, "
+              f"Lemma 1 {'holds' if ism['lemma1_holds'] else 'fails'}; LMI {lm['solver']} {lm['status']} "
+              f"check {'passed' if lm['check']['passed'] else 'FAILED'}, beta {lm['beta']:.4g}")
+        print(out)
+    return EXIT_OK
+
+
+def _run(args) -> int:
+    sc = resolve_scenario(args.scenario)
+    update, close = _progress_bar(args.quiet, f"{'in-process' if args.in_process else 'co-simulation'} "
+                                              f"{sc.name}/{args.variant}")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            result = run(sc, variant=args.variant, engine="in-process" if args.in_process else "fmpy",
+                         master=args.master, stop_time=args.stop_time, step=args.step, fmu_dir=args.fmu_dir,
+                         progress=update)
+    finally:
+        close()
+    out = result.write(Path(args.out) if args.out else _default_out(sc, args.variant))
+    if not args.quiet:
+        from .summary import text_summary
+
+        print(text_summary(result.summary))
+        print(f"results in {out}/: {', '.join(result.files)}")
+    if not result.satisfied:
+        c = result.summary["constraints"]
+        broken = [f"{k} ({c[k]['violations']} samples, first at t = {c[k]['first_violation_time']:.3f} s, "
+                  f"by up to {c[k]['max_violation']:.4g})" for k in ("x", "y", "v", "omega") if c[k]["violations"]]
+        print(f"unicycle-cosim: constraint violated: {'; '.join(broken)}", file=sys.stderr)
+        return EXIT_OK if args.allow_violations else EXIT_VIOLATION
+    return EXIT_OK
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,39 @@
+"""Result signals as a structured numpy array with a time column, and the fmi-cross-check CSV format."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from fmu_src.law import DIAGNOSTIC_NAMES
+
+POSE = ("x", "y", "theta")
+REFERENCE = ("x_d", "y_d", "theta_d", "v_d", "omega_d")
+COMMANDS = ("v", "omega")
+#: Columns of every result, in order; names are the FMU variable names.
+COLUMNS = ("time", *POSE, *REFERENCE, *COMMANDS, *DIAGNOSTIC_NAMES)
+_INTEGER = {"mode", "mpc_status", "mpc_calls", "mpc_failures", "saturated_v", "saturated_omega", "included"}
+
+
+def dtype() -> np.dtype:
+    return np.dtype([(name, np.int64 if name in _INTEGER else np.float64) for name in COLUMNS])
+
+
+def to_array(rows: list[tuple]) -> np.ndarray:
+    """Rows ordered as ``COLUMNS`` to a structured array."""
+    return np.array([tuple(r) for r in rows], dtype=dtype())
+
+
+def write_csv(signals: np.ndarray, path: str | Path) -> None:
+    """fmi-cross-check convention: first column "time", quoted headers equal to the variable names, commas."""
+    with open(path, "w", newline="") as fh:
+        fh.write(",".join(f'"{n}"' for n in signals.dtype.names) + "\n")
+        writer = csv.writer(fh, lineterminator="\n")
+        writer.writerows([repr(v) if isinstance(v, float) else v for v in row] for row in signals.tolist())
+
+
+def read_csv(path: str | Path) -> np.ndarray:
+    """Read a CSV written by ``write_csv`` back into a structured array."""
+    return np.genfromtxt(path, delimiter=",", names=True, deletechars="", dtype=None, encoding="utf-8")
