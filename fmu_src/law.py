@@ -23,7 +23,15 @@ class LawInputError(ValueError):
     """A non-finite or otherwise unusable input to the law; the message names it."""
 
 
-@dataclass
+#: Names of the law's diagnostic signals, in the order of ``Diagnostics.values()`` (the controller FMU's outputs).
+DIAGNOSTIC_NAMES = (
+    "e1", "e2", "e3", "s_norm", "u0_1", "u0_2", "u1_1", "u1_2", "zeta", "mode", "V_z", "mpc_status",
+    "mpc_solve_time", "mpc_calls", "mpc_failures", "saturated_v", "saturated_omega",
+    "z_lower_1", "z_lower_2", "z_lower_3", "z_upper_1", "z_upper_2", "z_upper_3", "included",
+)
+
+
+@dataclass(slots=True)
 class Diagnostics:
     """What the law computed at one step (units: rad, m, rad/s, m/s)."""
 
@@ -38,6 +46,8 @@ class Diagnostics:
     mpc_status: int
     mpc_solve_time: float
     mpc_solved_now: bool
+    mpc_calls: int
+    mpc_failures: int
     saturated_v: bool
     saturated_omega: bool
     included: bool
@@ -45,6 +55,14 @@ class Diagnostics:
     @property
     def s_norm(self) -> float:
         return math.hypot(self.s[0], self.s[1])
+
+    def values(self) -> tuple:
+        """The signals named by ``DIAGNOSTIC_NAMES``, as numbers."""
+        e, u0, u1, z = self.e, self.u0, self.u1, self.z
+        return (e[0], e[1], e[2], math.hypot(self.s[0], self.s[1]), u0[0], u0[1], u1[0], u1[1], self.zeta,
+                self.mode, self.V_z, self.mpc_status, self.mpc_solve_time, self.mpc_calls, self.mpc_failures,
+                int(self.saturated_v), int(self.saturated_omega), z[0], z[1], z[2], z[3], z[4], z[5],
+                int(self.included))
 
 
 def _pos(x: float) -> float:
@@ -250,7 +268,7 @@ class ControlLaw:
         c["saturated_omega"] += sat_w
         diag = Diagnostics(e=e, s=s, u0=u0, u1=u1, zeta=zeta, z=z_now, V_z=self.lyapunov(e), mode=self.mode,
                            mpc_status=self.mpc_status, mpc_solve_time=self.mpc_solve_time, mpc_solved_now=solved_now,
-                           saturated_v=sat_v, saturated_omega=sat_w, included=inc)
+                           mpc_calls=c["mpc_calls"], mpc_failures=c["mpc_failures"], saturated_v=sat_v, saturated_omega=sat_w, included=inc)
 
         # integrators to t + dt (explicit Euler, as the plant)
         I[0] += dt * (A0[0][0] * e[0] + A0[0][1] * e[1] + A0[0][2] * e[2] + u0[0])
