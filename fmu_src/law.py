@@ -91,9 +91,7 @@ class ControlLaw:
         if self.corrected:
             self.K = [list(map(float, r)) for r in design.lmi["K"]]
             self.P = [list(map(float, r)) for r in design.lmi["P"]]
-            At = [np.asarray(M, float) for M in design.predictor["A_tilde"]]
-            self._At_pos = [np.maximum(M, 0.0).tolist() for M in At]
-            self._At_neg = [np.maximum(-M, 0.0).tolist() for M in At]
+            self._pred_rows = self._sparse_rows(self.A0, design.predictor["A_tilde"])
             self.mpc = SlidingMPC(design.mpc, design.lmi["P"], lim)
         else:
             pr = design.predictor
@@ -165,8 +163,9 @@ class ControlLaw:
     def lyapunov(self, e) -> float:
         """V_z: z'P0 z + z'P1 z+ - z'P2 z- on the predictor (22), or e'P e (corrected)."""
         if self.corrected:
-            P = self.P
-            return sum(P[i][j] * e[i] * e[j] for i in range(3) for j in range(3))
+            (p11, p12, p13), (_, p22, p23), (_, _, p33) = self.P
+            e1, e2, e3 = e
+            return p11 * e1 * e1 + p22 * e2 * e2 + p33 * e3 * e3 + 2.0 * (p12 * e1 * e2 + p13 * e1 * e3 + p23 * e2 * e3)
         z = np.asarray(self.z)
         P0, P1, P2 = self.Pp
         return float(np.dot(P0 * z, z) + np.dot(P1 * z, np.maximum(z, 0)) - np.dot(P2 * z, np.maximum(-z, 0)))
@@ -193,22 +192,32 @@ class ControlLaw:
             den = sn
         return (-zeta * s[0] / den, -zeta * s[1] / den), zeta
 
+    @staticmethod
+    def _sparse_rows(A0, At) -> list:
+        """Per row i, the non-zero (j, a) of A0 and, for each vertex, of A~_j: the predictor's work list."""
+        rows = []
+        for i in range(3):
+            base = [(j, float(A0[i][j])) for j in range(3) if A0[i][j] != 0.0]
+            verts = [[(j, float(M[i][j])) for j in range(3) if M[i][j] != 0.0] for M in At]
+            rows.append((base, verts if any(verts) else []))
+        return rows
+
     def _advance_predictor(self, u0, dt: float) -> None:
+        """One Euler step of the interval predictor: (17), or correction 4 (max over the vertices)."""
         z = self.z
         if self.corrected:
             lo, hi = z[:3], z[3:]
-            new_lo, new_hi = [0.0] * 3, [0.0] * 3
-            for i in range(3):
-                base_hi = sum(self.A0[i][j] * (hi[j] if self.A0[i][j] >= 0 else lo[j]) for j in range(3))
-                base_lo = sum(self.A0[i][j] * (lo[j] if self.A0[i][j] >= 0 else hi[j]) for j in range(3))
-                up = max(sum(Ap[i][j] * hi[j] - An[i][j] * lo[j] for j in range(3))
-                         for Ap, An in zip(self._At_pos, self._At_neg))
-                dn = min(sum(Ap[i][j] * lo[j] - An[i][j] * hi[j] for j in range(3))
-                         for Ap, An in zip(self._At_pos, self._At_neg))
+            new = [0.0] * 6
+            for i, (base, verts) in enumerate(self._pred_rows):
+                up = sum(a * (hi[j] if a > 0 else lo[j]) for j, a in base)
+                dn = sum(a * (lo[j] if a > 0 else hi[j]) for j, a in base)
+                if verts:
+                    up += max(sum(m * (hi[j] if m > 0 else lo[j]) for j, m in v) for v in verts)
+                    dn += min(sum(m * (lo[j] if m > 0 else hi[j]) for j, m in v) for v in verts)
                 bu = u0[i] if i < 2 else 0.0
-                new_lo[i] = lo[i] + dt * (base_lo + dn + bu)
-                new_hi[i] = hi[i] + dt * (base_hi + up + bu)
-            self.z = new_lo + new_hi
+                new[i] = lo[i] + dt * (dn + bu)
+                new[i + 3] = hi[i] + dt * (up + bu)
+            self.z = new
         else:
             zz = np.asarray(z)
             dz = self._A0c @ zz + self._A1c @ np.maximum(zz, 0) + self._A2c @ np.maximum(-zz, 0) + self._Bc @ np.asarray(u0)
