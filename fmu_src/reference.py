@@ -76,7 +76,7 @@ class _Reference:
         """v_d min/max and max |w_d| over [0, horizon] on a grid of step dt, with where they occur."""
         t = np.arange(0.0, horizon + 0.5 * dt, dt)
         v, w = self.speed_and_turn_rate(t)
-        iw = int(np.argmax(np.abs(w)))
+        iw = int(np.argmax(np.abs(w) >= np.abs(w).max() - 1e-9))  # first time the maximum is reached
         return {
             "v_d_min": float(v.min()),
             "v_d_max": float(v.max()),
