@@ -1,0 +1,616 @@
+"""Shared FMI 2.0 co-simulation base class over :class:`pythonfmu.Fmi2Slave`.
+
+A model states its variables in a compact table and implements a few hooks;
+the base does registration, input validation, time-continuity checks, FMU
+state save/restore/serialisation and FMI error reporting::
+
+    class Gain(BaseSlave):
+        description = "y' = k * u"
+        VARIABLES = (
+            Var("k", "parameter", "fixed", "Real", "1/s", "Gain", 2.0, min=0.0),
+            Var("u", "input", "continuous", "Real", "m/s", "Input", 0.0),
+            Var("y", "output", "continuous", "Real", "m", "Integral of k*u"),
+        )
+
+        def setup(self):                      # at exitInitializationMode
+            self.acc = 0.0
+
+        def model_step(self, t, dt):
+            self.acc += self.k * self.u * dt
+            self.y = self.acc
+
+        def internal_state(self):
+            return {"acc": self.acc}
+
+        def restore_internal_state(self, state):
+            self.acc = state["acc"]
+
+Variable values live in instance attributes named after the variable (dots
+replaced by underscores).  Hooks:
+
+``setup()``
+    Build the run-time objects from the parameters (exitInitializationMode).
+``validate_parameters()``
+    Raise ``ValueError`` naming the parameter and the violated rule.
+``model_step(t, dt)``
+    Advance from ``t`` to ``t + dt`` and set the outputs.
+``internal_state() -> dict`` / ``restore_internal_state(dict)``
+    All state that is not a registered variable, as picklable plain data.
+``teardown()``
+    Optional: release run-time objects explicitly (fmi2FreeInstance/Reset).
+
+Error semantics.  A Python exception that escapes into pythonfmu 0.7.0's C++
+wrapper is reported as ``fmi2Fatal`` with the text "unknown error", and
+``do_step`` returning ``False`` becomes ``fmi2Discard``; neither is what the
+FMI standard asks for an invalid input.  Therefore no method of this class
+lets an exception escape: every problem is logged (``self.log``, delivered
+to the host's logger callback by the wrapper after the call) and recorded
+as a *pending status*.  The C shim that build.py puts in front of the
+pythonfmu binary reads it through the hidden value reference
+:data:`STATUS_VR` after every call and returns it to the host, so that e.g.
+``fmi2SetReal`` with NaN returns ``fmi2Error``.  After an error the instance
+refuses ``fmi2DoStep`` until ``fmi2SetFMUstate`` or ``fmi2Reset``.  Run in
+a pythonfmu binary without the shim, the same model still never crashes:
+errors then surface as ``fmi2Discard`` from the next ``fmi2DoStep``.
+"""
+from __future__ import annotations
+
+import copy
+import gc
+import io
+import json
+import math
+import pickle
+import sys
+import traceback
+from pathlib import Path
+from typing import Any, Dict, List, NamedTuple, Optional, Sequence
+
+from pythonfmu import Fmi2Slave
+from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
+from pythonfmu.variables import Boolean, Integer, Real, String
+
+__all__ = [
+    "BaseSlave",
+    "Var",
+    "STATUS_VR",
+    "CONTROL_VR",
+    "CONTROL_RELEASE",
+    "PARAMETERS_FILE",
+    "STATE_FORMAT",
+]
+
+#: Hidden Integer value reference: reading it returns (and clears) the
+#: pending FMI status.  Not listed in modelDescription.xml.
+STATUS_VR = 2147483000
+#: Hidden Integer value reference: writing CONTROL_RELEASE drops run-time objects.
+CONTROL_VR = 2147483001
+CONTROL_RELEASE = 1
+#: Resource file with start values that override the table (written by build_fmu).
+PARAMETERS_FILE = "fmu_parameters.json"
+#: Version tag of the FMU-state dictionary.
+STATE_FORMAT = 1
+
+_CAUSALITIES = {"parameter", "calculatedParameter", "input", "output", "local"}
+_VARIABILITIES = {"constant", "fixed", "tunable", "discrete", "continuous"}
+_TYPES = {"Real": (Real, float), "Integer": (Integer, int), "Boolean": (Boolean, bool), "String": (String, str)}
+_DEFAULTS = {"Real": 0.0, "Integer": 0, "Boolean": False, "String": ""}
+
+
+class Var(NamedTuple):
+    """One row of a model's variable table.
+
+    Parameters
+    ----------
+    name : str
+        FMI variable name (structured naming convention).
+    causality : str
+        ``parameter``, ``calculatedParameter``, ``input``, ``output`` or ``local``.
+    variability : str
+        ``constant``, ``fixed``, ``tunable``, ``discrete`` or ``continuous``.
+    type : str
+        ``Real``, ``Integer``, ``Boolean`` or ``String``.
+    unit : str or None
+        Unit symbol (must be known to :mod:`fmu_src.fmi.model_description`).
+    description : str
+        Human-readable description (required, non-empty).
+    start : optional
+        Start value; required for inputs, parameters and ``initial`` exact/approx.
+    min, max : float, optional
+        Range; inputs are checked at set time, parameters at exitInitializationMode.
+    initial : str, optional
+        ``exact``, ``approx`` or ``calculated``; default per the FMI 2.0 table.
+    depends : tuple of str
+        Inputs an output depends on *directly* within a step (feedthrough).
+        Empty (default) means no direct feedthrough.
+    init_depends : tuple of str, optional
+        Knowns an initial unknown depends on; default: all inputs and parameters.
+    """
+
+    name: str
+    causality: str
+    variability: str
+    type: str = "Real"
+    unit: Optional[str] = None
+    description: str = ""
+    start: Any = None
+    min: Optional[float] = None
+    max: Optional[float] = None
+    initial: Optional[str] = None
+    depends: Sequence[str] = ()
+    init_depends: Optional[Sequence[str]] = None
+
+    @property
+    def attr(self) -> str:
+        """Python attribute name that holds the value."""
+        return self.name.replace(".", "_").replace("[", "_").replace("]", "").replace(",", "_")
+
+    def effective_initial(self) -> Optional[str]:
+        """``initial`` attribute as the FMI 2.0 default table defines it."""
+        if self.initial is not None:
+            return self.initial
+        if self.causality in ("parameter", "input"):
+            return None  # must not be given for inputs; parameters are exact
+        if self.causality == "calculatedParameter":
+            return "calculated"
+        if self.variability == "constant":
+            return "exact"
+        return "calculated"
+
+    def needs_start(self) -> bool:
+        """Whether FMI 2.0 requires a start value for this variable."""
+        return (
+            self.causality in ("parameter", "input")
+            or self.variability == "constant"
+            or self.effective_initial() in ("exact", "approx")
+        )
+
+
+def check_table(table: Sequence[Var]) -> None:
+    """Validate a variable table; raise ``ValueError`` naming the offending row."""
+    seen = set()
+    names = {w.name for w in table}
+    for v in table:
+        where = f"variable {v.name!r}"
+        if v.name in seen:
+            raise ValueError(f"{where}: duplicate name")
+        seen.add(v.name)
+        if v.causality not in _CAUSALITIES:
+            raise ValueError(f"{where}: unknown causality {v.causality!r}")
+        if v.variability not in _VARIABILITIES:
+            raise ValueError(f"{where}: unknown variability {v.variability!r}")
+        if v.type not in _TYPES:
+            raise ValueError(f"{where}: unknown type {v.type!r}")
+        if v.type != "Real" and v.variability == "continuous":
+            raise ValueError(f"{where}: type {v.type} cannot be continuous")
+        if v.type != "Real" and (v.unit or v.min is not None or v.max is not None):
+            raise ValueError(f"{where}: unit/min/max only for Real")
+        if not v.description:
+            raise ValueError(f"{where}: a description is required")
+        if v.causality == "parameter" and v.variability not in ("fixed", "tunable"):
+            raise ValueError(f"{where}: parameters must be fixed or tunable")
+        if v.causality == "input" and v.variability not in ("discrete", "continuous"):
+            raise ValueError(f"{where}: inputs must be discrete or continuous")
+        if v.causality == "output" and v.variability in ("fixed", "tunable"):
+            raise ValueError(f"{where}: outputs cannot be fixed or tunable")
+        if v.needs_start() and v.start is None:
+            raise ValueError(f"{where}: a start value is required")
+        if v.effective_initial() == "calculated" and v.start is not None:
+            raise ValueError(f"{where}: initial='calculated' forbids a start value")
+        if v.depends and v.causality != "output":
+            raise ValueError(f"{where}: depends is only meaningful for outputs")
+        for dep in tuple(v.depends) + tuple(v.init_depends or ()):
+            if dep not in names:
+                raise ValueError(f"{where}: unknown dependency {dep!r}")
+
+
+def _finite(value: Any) -> bool:
+    try:
+        return math.isfinite(float(value))
+    except (TypeError, ValueError):
+        return False
+
+
+class _StateUnpickler(pickle.Unpickler):
+    """Unpickler that only accepts plain data and numpy arrays."""
+
+    _ALLOWED = {
+        ("builtins", "complex"),
+        ("collections", "OrderedDict"),
+        ("numpy", "ndarray"),
+        ("numpy", "dtype"),
+        ("numpy.core.multiarray", "_reconstruct"),
+        ("numpy.core.multiarray", "scalar"),
+        ("numpy._core.multiarray", "_reconstruct"),
+        ("numpy._core.multiarray", "scalar"),
+        ("numpy._core.numeric", "_frombuffer"),
+        ("numpy.core.numeric", "_frombuffer"),
+    }
+
+    def find_class(self, module: str, name: str) -> Any:
+        if (module, name) in self._ALLOWED:
+            return super().find_class(module, name)
+        raise pickle.UnpicklingError(f"FMU state may not contain {module}.{name}")
+
+
+class BaseSlave(Fmi2Slave):
+    """Base class of all project FMUs (see the module docstring).
+
+    Subclasses set ``VARIABLES`` (a sequence of :class:`Var`) and optionally
+    ``description``, ``author``, ``version``, ``license``.
+    """
+
+    VARIABLES: Sequence[Var] = ()
+    #: Relative tolerance for "currentCommunicationPoint continues the last step".
+    TIME_TOLERANCE = 1e-9
+
+    log_categories = {
+        "logStatusWarning": "Log messages with fmi2Warning status.",
+        "logStatusDiscard": "Log messages with fmi2Discard status.",
+        "logStatusError": "Log messages with fmi2Error status.",
+        "logStatusFatal": "Log messages with fmi2Fatal status.",
+        "logAll": "Log all messages.",
+    }
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.modelName = type(self).__name__
+        self._table: Dict[str, Var] = {}
+        self._by_vr: Dict[int, Var] = {}
+        self._pending = Fmi2Status.ok
+        self._phase = "instantiated"  # -> initialization -> step (-> error)
+        self._time: Optional[float] = None
+        self._start_time = 0.0
+        self._stop_time: Optional[float] = None
+        self._runtime_attrs: List[str] = []
+        self._set_up = False
+        check_table(self.VARIABLES)
+        overrides = self._read_parameter_file()
+        for var in self.VARIABLES:
+            start = overrides.get(var.name, var.start)
+            value = _DEFAULTS[var.type] if start is None else _TYPES[var.type][1](start)
+            setattr(self, var.attr, value)
+            self._register(var)
+
+    # ------------------------------------------------------------------ setup
+    def _read_parameter_file(self) -> Dict[str, Any]:
+        if not self.resources:
+            return {}
+        path = Path(self.resources) / PARAMETERS_FILE
+        if not path.is_file():
+            return {}
+        return json.loads(path.read_text(encoding="utf-8"))
+
+    def _register(self, var: Var) -> None:
+        cls, _ = _TYPES[var.type]
+        initial = var.initial and Fmi2Initial[var.initial]
+        attr = var.attr
+        sv = cls(
+            var.name,
+            causality=Fmi2Causality[var.causality],
+            variability=Fmi2Variability[var.variability],
+            initial=initial,
+            description=var.description,
+            getter=lambda: getattr(self, attr),
+            setter=lambda value: setattr(self, attr, value),
+        )
+        self.register_variable(sv, nested=False)
+        self._table[var.name] = var
+        self._by_vr[sv.value_reference] = var
+
+    def resource_path(self, name: str) -> Path:
+        """Absolute path of a file shipped in the FMU's ``resources`` folder."""
+        return Path(self.resources) / name
+
+    # ------------------------------------------------------------ model hooks
+    def setup(self) -> None:
+        """Build run-time objects from the parameters (override)."""
+
+    def validate_parameters(self) -> None:
+        """Raise ``ValueError`` if a parameter is out of its domain (override)."""
+
+    def model_step(self, t: float, dt: float) -> None:
+        """Advance the model from ``t`` to ``t + dt`` (override)."""
+        raise NotImplementedError
+
+    def internal_state(self) -> Dict[str, Any]:
+        """Return all non-variable state as picklable plain data (override)."""
+        return {}
+
+    def restore_internal_state(self, state: Dict[str, Any]) -> None:
+        """Restore what :meth:`internal_state` returned (override)."""
+
+    def teardown(self) -> None:
+        """Release run-time objects explicitly (override if needed)."""
+
+    # --------------------------------------------------------- error handling
+    def report(self, status: Fmi2Status, message: str) -> None:
+        """Log ``message`` to the host and raise the pending status to ``status``."""
+        self.log(message, status)
+        if status > self._pending:
+            self._pending = Fmi2Status(status)
+        if status >= Fmi2Status.error:
+            self._phase = "error"
+
+    def _exception(self, where: str, exc: BaseException) -> None:
+        tb = traceback.extract_tb(exc.__traceback__)
+        loc = f" ({Path(tb[-1].filename).name}:{tb[-1].lineno})" if tb else ""
+        self.report(Fmi2Status.error, f"{where}: {type(exc).__name__}: {exc}{loc}")
+
+    # ------------------------------------------------------ FMI life cycle
+    def setup_experiment(self, start_time: float, stop_time: Optional[float], tolerance: Optional[float]):
+        try:
+            if not _finite(start_time):
+                self.report(Fmi2Status.error, f"fmi2SetupExperiment: startTime={start_time} must be finite")
+                return
+            if stop_time is not None and not (float(stop_time) >= float(start_time)):
+                self.report(Fmi2Status.error,
+                            f"fmi2SetupExperiment: stopTime={stop_time} must be >= startTime={start_time}")
+                return
+            self._start_time = float(start_time)
+            self._stop_time = None if stop_time is None else float(stop_time)
+        except Exception as exc:  # noqa: BLE001 - never let it reach the C++ wrapper
+            self._exception("fmi2SetupExperiment", exc)
+
+    def enter_initialization_mode(self):
+        if self._phase == "instantiated":
+            self._phase = "initialization"
+
+    def exit_initialization_mode(self):
+        try:
+            if self._phase == "error":
+                self.report(Fmi2Status.error, "fmi2ExitInitializationMode: instance is in error state")
+                return
+            self._check_parameter_ranges()
+            self.validate_parameters()
+        except ValueError as exc:
+            self.report(Fmi2Status.error, f"fmi2ExitInitializationMode: invalid parameter: {exc}")
+            return
+        except Exception as exc:  # noqa: BLE001
+            self._exception("fmi2ExitInitializationMode: validate_parameters", exc)
+            return
+        try:
+            self._do_setup()
+        except Exception as exc:  # noqa: BLE001
+            self._exception("fmi2ExitInitializationMode: setup", exc)
+            return
+        self._time = self._start_time
+        self._phase = "step"
+
+    def _do_setup(self) -> None:
+        before = set(self.__dict__)
+        self.setup()
+        self._runtime_attrs = sorted(set(self.__dict__) - before)
+        self._set_up = True
+
+    def _check_parameter_ranges(self) -> None:
+        for var in self.VARIABLES:
+            if var.causality != "parameter" or var.type != "Real":
+                continue
+            value = getattr(self, var.attr)
+            if not _finite(value):
+                raise ValueError(f"parameter {var.name!r} = {value} must be finite")
+            if var.min is not None and value < var.min:
+                raise ValueError(f"parameter {var.name!r} = {value} violates min = {var.min}")
+            if var.max is not None and value > var.max:
+                raise ValueError(f"parameter {var.name!r} = {value} violates max = {var.max}")
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        try:
+            if self._phase == "error":
+                self.report(Fmi2Status.error,
+                            "fmi2DoStep: instance is in error state; call fmi2SetFMUstate or fmi2Reset")
+                return True
+            if self._phase != "step":
+                self.report(Fmi2Status.error,
+                            f"fmi2DoStep: not allowed in phase {self._phase!r} "
+                            "(only between fmi2ExitInitializationMode and fmi2Terminate)")
+                return True
+            if not _finite(step_size) or step_size <= 0.0:
+                self.report(Fmi2Status.error,
+                            f"fmi2DoStep: communicationStepSize={step_size} must be finite and > 0")
+                return True
+            tol = min(self.TIME_TOLERANCE * max(1.0, abs(self._time)), 1e-3 * step_size)
+            if not _finite(current_time) or abs(current_time - self._time) > tol:
+                self.report(Fmi2Status.error,
+                            f"fmi2DoStep: currentCommunicationPoint={current_time!r} does not continue "
+                            f"the previous step, which ended at {self._time!r}")
+                return True
+            saved = self._snapshot_outputs()
+            self.model_step(float(current_time), float(step_size))
+            bad = self._non_finite_outputs()
+            if bad:
+                self._restore_outputs(saved)
+                self.report(Fmi2Status.error,
+                            f"fmi2DoStep at t={current_time}: model produced non-finite value for "
+                            f"{', '.join(bad)}; outputs kept at their previous values")
+                return True
+            self._time = float(current_time) + float(step_size)
+        except Exception as exc:  # noqa: BLE001
+            self._exception(f"fmi2DoStep at t={current_time}", exc)
+        return True
+
+    def terminate(self):
+        if self._phase != "error":
+            self._phase = "terminated"
+
+    def _snapshot_outputs(self) -> Dict[str, Any]:
+        return {v.attr: getattr(self, v.attr) for v in self.VARIABLES
+                if v.causality in ("output", "local", "calculatedParameter")}
+
+    def _restore_outputs(self, saved: Dict[str, Any]) -> None:
+        for attr, value in saved.items():
+            setattr(self, attr, value)
+
+    def _non_finite_outputs(self) -> List[str]:
+        return [v.name for v in self.VARIABLES
+                if v.type == "Real" and v.causality in ("output", "local", "calculatedParameter")
+                and not _finite(getattr(self, v.attr))]
+
+    # ------------------------------------------------------------ release
+    def _release(self) -> None:
+        """Drop run-time objects (called by the shim at fmi2FreeInstance/fmi2Reset)."""
+        try:
+            self.teardown()
+        except Exception as exc:  # noqa: BLE001
+            self._exception("teardown", exc)
+        for attr in self._runtime_attrs:
+            self.__dict__.pop(attr, None)
+        self._runtime_attrs = []
+        self._set_up = False
+        # Break the instance <-> getter-closure cycles so that the instance is
+        # freed by reference counting when the wrapper drops it.
+        self.vars.clear()
+        gc.collect()
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except Exception:  # noqa: BLE001
+                pass
+
+    # ------------------------------------------------------------- getters
+    def _get(self, vrs: List[int], kind: str, convert) -> List[Any]:
+        out = []
+        for vr in vrs:
+            if kind == "Integer" and vr == STATUS_VR:
+                out.append(int(self._pending))
+                self._pending = Fmi2Status.ok
+                continue
+            var = self._by_vr.get(vr)
+            if var is None or var.type != kind:
+                self.report(Fmi2Status.error, f"fmi2Get{kind}: unknown {kind} value reference {vr}")
+                out.append(convert(_DEFAULTS[kind]))
+                continue
+            try:
+                out.append(convert(getattr(self, var.attr)))
+            except Exception as exc:  # noqa: BLE001
+                self._exception(f"fmi2Get{kind} {var.name!r}", exc)
+                out.append(convert(_DEFAULTS[kind]))
+        return out
+
+    def get_real(self, vrs):
+        return self._get(vrs, "Real", float)
+
+    def get_integer(self, vrs):
+        return self._get(vrs, "Integer", int)
+
+    def get_boolean(self, vrs):
+        return self._get(vrs, "Boolean", bool)
+
+    def get_string(self, vrs):
+        return self._get(vrs, "String", str)
+
+    # ------------------------------------------------------------- setters
+    def _set(self, vrs: List[int], values: List[Any], kind: str) -> None:
+        fn = f"fmi2Set{kind}"
+        for vr, value in zip(vrs, values):
+            if kind == "Integer" and vr == CONTROL_VR:
+                if value == CONTROL_RELEASE:
+                    self._release()
+                continue
+            var = self._by_vr.get(vr)
+            if var is None or var.type != kind:
+                self.report(Fmi2Status.error, f"{fn}: unknown {kind} value reference {vr}")
+                continue
+            rule = self._set_rule(var)
+            if rule:
+                self.report(Fmi2Status.error, f"{fn}: {var.causality} {var.name!r} rejected: {rule}")
+                continue
+            try:
+                value = _TYPES[kind][1](value)
+            except (TypeError, ValueError) as exc:
+                self.report(Fmi2Status.error, f"{fn}: {var.name!r} = {value!r} rejected: {exc}")
+                continue
+            if kind == "Real":
+                if not math.isfinite(value):
+                    self.report(Fmi2Status.error,
+                                f"{fn}: {var.causality} {var.name!r} = {value} rejected: value must be finite "
+                                f"(NaN/inf not allowed); previous value {getattr(self, var.attr)!r} kept")
+                    continue
+                if var.causality == "input" and (
+                        (var.min is not None and value < var.min) or (var.max is not None and value > var.max)):
+                    self.report(Fmi2Status.error,
+                                f"{fn}: input {var.name!r} = {value} rejected: outside [{var.min}, {var.max}]")
+                    continue
+            setattr(self, var.attr, value)
+
+    def _set_rule(self, var: Var) -> Optional[str]:
+        """Return why ``var`` may not be set now, or None."""
+        if var.causality not in ("input", "parameter"):
+            return "only inputs and parameters can be set"
+        if var.causality == "parameter" and var.variability == "fixed" and self._phase not in (
+                "instantiated", "initialization"):
+            return "fixed parameters can only be set before fmi2ExitInitializationMode"
+        return None
+
+    def set_real(self, vrs, values):
+        self._set(vrs, values, "Real")
+
+    def set_integer(self, vrs, values):
+        self._set(vrs, values, "Integer")
+
+    def set_boolean(self, vrs, values):
+        self._set(vrs, values, "Boolean")
+
+    def set_string(self, vrs, values):
+        self._set(vrs, values, "String")
+
+    # --------------------------------------------------------- FMU state
+    def _get_fmu_state(self) -> Dict[str, Any]:
+        try:
+            state = {
+                "format": STATE_FORMAT,
+                "model": type(self).__name__,
+                "phase": self._phase,
+                "time": self._time,
+                "start_time": self._start_time,
+                "stop_time": self._stop_time,
+                "variables": {v.name: getattr(self, v.attr) for v in self.VARIABLES},
+                "internal": self.internal_state() if self._set_up else None,
+            }
+            # The wrapper keeps this object as the state handle: detach it from
+            # the live model so later steps cannot mutate it.
+            return copy.deepcopy(state)
+        except Exception as exc:  # noqa: BLE001
+            self._exception("fmi2GetFMUstate", exc)
+            return {"format": None}
+
+    def _set_fmu_state(self, state: Dict[str, Any]):
+        try:
+            if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
+                self.report(Fmi2Status.error, "fmi2SetFMUstate: not a valid FMU state of this model")
+                return
+            if state.get("model") != type(self).__name__:
+                self.report(Fmi2Status.error,
+                            f"fmi2SetFMUstate: state belongs to model {state.get('model')!r}, "
+                            f"not {type(self).__name__!r}")
+                return
+            state = copy.deepcopy(state)
+            for var in self.VARIABLES:
+                if var.name in state["variables"]:
+                    setattr(self, var.attr, state["variables"][var.name])
+            self._time = state["time"]
+            self._start_time = state["start_time"]
+            self._stop_time = state["stop_time"]
+            self._phase = state["phase"] if state["phase"] != "error" else "step"
+            if state["internal"] is not None:
+                if not self._set_up:
+                    self._do_setup()
+                self.restore_internal_state(state["internal"])
+            self._pending = Fmi2Status.ok
+        except Exception as exc:  # noqa: BLE001
+            self._exception("fmi2SetFMUstate", exc)
+
+    def _fmu_state_to_bytes(self, state: Dict[str, Any]) -> bytes:
+        try:
+            return pickle.dumps(state, protocol=4)
+        except Exception as exc:  # noqa: BLE001
+            self._exception("fmi2SerializeFMUstate (internal_state must be picklable plain data)", exc)
+            return b""
+
+    def _fmu_state_from_bytes(self, data: bytes) -> Dict[str, Any]:
+        try:
+            return _StateUnpickler(io.BytesIO(bytes(data))).load()
+        except Exception as exc:  # noqa: BLE001
+            self._exception("fmi2DeSerializeFMUstate", exc)
+            return {"format": None}
