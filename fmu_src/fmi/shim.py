@@ -28,7 +28,11 @@ beside it as ``<id>_pythonfmu.so``.  The shim
    worse of that and the wrapper's status (pythonfmu itself can only
    return OK, Discard or Fatal);
 5. before ``fmi2FreeInstance``/``fmi2Reset`` writes ``CONTROL_VR`` so the
-   Python instance drops its run-time objects (casadi Functions) first.
+   Python instance drops its run-time objects (casadi Functions) first;
+6. wraps the host's logger: pythonfmu passes Python's text as the printf
+   *format* and drops all messages, errors included, when ``loggingOn`` is
+   false; the shim forwards the text as ``"%s"``, warnings and worse
+   always, OK messages only with debug logging on.
 """
 from __future__ import annotations
 
@@ -50,6 +54,7 @@ SHIM_SOURCE = r"""
 #include <dlfcn.h>
 #include <pthread.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 
 #define EXPORT __attribute__((visibility("default")))
@@ -79,7 +84,6 @@ typedef struct {
 #define C fmi2Component c
 #define VR const fmi2ValueReference vr[], size_t nvr
 #define API(X) \
-    X(fmi2Status, fmi2SetDebugLogging, (C, fmi2Boolean on, size_t n, const fmi2String cat[]), (c, on, n, cat)) \
     X(fmi2Status, fmi2SetupExperiment, (C, fmi2Boolean a, fmi2Real t0, fmi2Boolean b, fmi2Real t1), (c, a, t0, b, t1)) \
     X(fmi2Status, fmi2EnterInitializationMode, (C), (c)) \
     X(fmi2Status, fmi2ExitInitializationMode, (C), (c)) \
@@ -215,20 +219,67 @@ static void release(fmi2Component c) {
 EXPORT const char *fmi2GetTypesPlatform(void) { return "default"; }
 EXPORT const char *fmi2GetVersion(void) { return "2.0"; }
 
+/* Per-instance logger wrapper: pythonfmu passes the message as the printf
+   format (a '%' in a Python message would be undefined behaviour in the
+   host) and drops every message, errors included, if loggingOn is false.
+   The inner instance therefore always logs, and this wrapper forwards the
+   text as "%s": warnings and worse always, OK messages only while debug
+   logging is on (fmi2Instantiate's loggingOn / fmi2SetDebugLogging). */
+typedef struct shim_env {
+    fmi2CallbackFunctions host;
+    fmi2CallbackFunctions mine;
+    fmi2Component component;
+    int debug;
+    struct shim_env *next;
+} shim_env;
+static shim_env *envs = NULL;
+static pthread_mutex_t envs_lock = PTHREAD_MUTEX_INITIALIZER;
+
+static void shim_logger(fmi2ComponentEnvironment e, fmi2String name, fmi2Status st, fmi2String cat,
+                        fmi2String msg, ...) {
+    shim_env *env = (shim_env *)e;
+    if (!env || !env->host.logger || !msg) return;
+    if (st == fmi2OK && !env->debug) return;
+    env->host.logger(env->host.componentEnvironment, name, st, cat ? cat : "logAll", "%s", msg);
+}
+
+static shim_env *find_env(fmi2Component c, int unlink) {
+    shim_env **p, *found = NULL;
+    pthread_mutex_lock(&envs_lock);
+    for (p = &envs; *p; p = &(*p)->next) {
+        if ((*p)->component == c) {
+            found = *p;
+            if (unlink) *p = found->next;
+            break;
+        }
+    }
+    pthread_mutex_unlock(&envs_lock);
+    return found;
+}
+
 EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resources,
                                      const fmi2CallbackFunctions *cb, fmi2Boolean visible, fmi2Boolean logging) {
     const char *why = NULL;
     fmi2Component c;
+    shim_env *env;
+    if (!cb || !cb->logger) return NULL; /* a logger is mandatory in FMI 2.0 */
     if (type != fmi2CoSimulation) why = "this FMU supports fmi2CoSimulation only";
     else if (!guid || strcmp(guid, SHIM_GUID) != 0) why = "GUID does not match modelDescription.xml (" SHIM_GUID ")";
     else if (!resources) why = "fmuResourceLocation is required";
     else if (load_inner() != 0) why = load_error;
     if (why) {
-        if (cb && cb->logger) cb->logger(cb->componentEnvironment, name, fmi2Error, "logStatusError", "%s", why);
+        cb->logger(cb->componentEnvironment, name, fmi2Error, "logStatusError", "%s", why);
         return NULL;
     }
+    env = (shim_env *)calloc(1, sizeof *env);
+    if (!env) return NULL;
+    env->host = *cb;
+    env->mine = *cb;
+    env->mine.logger = shim_logger;
+    env->mine.componentEnvironment = env;
+    env->debug = logging != 0;
     pthread_mutex_lock(&instantiate_lock);
-    c = inner.fmi2Instantiate(name, type, guid, resources, cb, visible, logging);
+    c = inner.fmi2Instantiate(name, type, guid, resources, &env->mine, visible, 1);
     /* pythonfmu keeps a global shared_ptr to its interpreter state that is
        released twice at process exit (static destructor and the
        finalizePythonInterpreter fini function): a use-after-free that
@@ -236,19 +287,36 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
        the global one now; both exit-time releases then see null. */
     if (inner_drop_global_state) inner_drop_global_state();
     pthread_mutex_unlock(&instantiate_lock);
+    if (!c) { free(env); return NULL; }
+    env->component = c;
+    pthread_mutex_lock(&envs_lock);
+    env->next = envs;
+    envs = env;
+    pthread_mutex_unlock(&envs_lock);
     return c;
 }
 
 EXPORT void fmi2FreeInstance(fmi2Component c) {
+    shim_env *env;
     if (c == NULL || load_state <= 0) return;
     release(c);
     inner.fmi2FreeInstance(c);
+    env = find_env(c, 1);
+    free(env);
 }
 
 EXPORT fmi2Status fmi2Reset(fmi2Component c) {
     if (c == NULL || load_state <= 0) return fmi2Error;
     release(c);
     return merge(c, inner.fmi2Reset(c));
+}
+
+EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[]) {
+    shim_env *env = find_env(c, 0);
+    (void)n; (void)cat;
+    if (c == NULL || load_state <= 0 || env == NULL) return fmi2Error;
+    env->debug = on != 0;
+    return fmi2OK;
 }
 
 #define DEFINE_EXPORT(ret, name, params, args) \

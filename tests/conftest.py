@@ -1,0 +1,42 @@
+"""Shared fixtures: the dummy FMU (built once per session) and the C FMI host."""
+from __future__ import annotations
+
+import shutil
+import subprocess
+import zipfile
+from pathlib import Path
+
+import pytest
+
+TESTS = Path(__file__).resolve().parent
+
+
+@pytest.fixture(scope="session")
+def dummy_fmu(tmp_path_factory) -> Path:
+    """The test model ``tests/fmus/dummy_model.py`` built into an FMU."""
+    from fmu_src.fmi.build import build_fmu
+
+    return build_fmu(TESTS / "fmus" / "dummy_model.py", tmp_path_factory.mktemp("fmu"))
+
+
+@pytest.fixture(scope="session")
+def dummy_fmu_dir(dummy_fmu, tmp_path_factory) -> Path:
+    """The dummy FMU extracted to a directory."""
+    target = tmp_path_factory.mktemp("fmu_extracted")
+    with zipfile.ZipFile(dummy_fmu) as zf:
+        zf.extractall(target)
+    for so in (target / "binaries" / "linux64").glob("*.so"):
+        so.chmod(0o755)
+    return target
+
+
+@pytest.fixture(scope="session")
+def fmi2_host(tmp_path_factory) -> Path:
+    """``tests/host/fmi2_host.c`` compiled with ``cc`` (see its header for usage)."""
+    cc = shutil.which("cc")
+    if cc is None:
+        pytest.skip("no C compiler")
+    exe = tmp_path_factory.mktemp("host") / "fmi2_host"
+    subprocess.run([cc, "-O2", "-Wall", "-o", str(exe), str(TESTS / "host" / "fmi2_host.c"), "-ldl"],
+                   check=True, capture_output=True)
+    return exe
