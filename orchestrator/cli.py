@@ -85,7 +85,7 @@ def main(argv=None) -> int:
         if args.command == "run":
             return _run(args)
         if args.command == "build":
-            from .fmus import build_all
+            from fmu_src.fmi.package import build_all
 
             sc = resolve_scenario(args.scenario)
             paths = build_all(sc, args.variant, Path(args.out_dir), quiet=args.quiet)

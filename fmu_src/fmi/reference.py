@@ -1,0 +1,61 @@
+"""Reference FMU: the reference unicycle (3) of ``fmu_src.reference`` behind FMI 2.0 co-simulation.
+
+Outputs the reference at the current communication point: after initialisation its value at the start time, after
+``doStep(t, h)`` its value at t + h.  theta_d is continuous (unwrapped).
+"""
+
+from __future__ import annotations
+
+from fmu_src.fmi import BaseSlave, Var
+from fmu_src.reference import reference_from_dict
+
+_PARAMS = {"figure_eight": ("ax", "ay", "wx", "wy", "cx", "cy"), "circle": ("radius", "omega", "phase", "cx", "cy")}
+
+
+class UnicycleReference(BaseSlave):
+    description = "Reference trajectory of eq. (3): the paper's figure-eight (default) or a circle"
+    VARIABLES = (
+        Var("kind", "parameter", "fixed", "String", None, "Trajectory: figure_eight or circle", "figure_eight"),
+        Var("ax", "parameter", "fixed", "Real", "m", "figure_eight: x_d = cx + ax c(wx t)", 1.0),
+        Var("ay", "parameter", "fixed", "Real", "m", "figure_eight: y_d = cy + ay s(wy t)", 1.0),
+        Var("wx", "parameter", "fixed", "Real", "rad/s", "figure_eight: angular frequency of x_d", 0.21),
+        Var("wy", "parameter", "fixed", "Real", "rad/s", "figure_eight: angular frequency of y_d", 0.42),
+        Var("cx", "parameter", "fixed", "Real", "m", "Centre x of the trajectory", 0.0),
+        Var("cy", "parameter", "fixed", "Real", "m", "Centre y of the trajectory", 0.0),
+        Var("radius", "parameter", "fixed", "Real", "m", "circle: radius", 1.0),
+        Var("omega", "parameter", "fixed", "Real", "rad/s", "circle: angular rate (sign = direction)", 0.3),
+        Var("phase", "parameter", "fixed", "Real", "rad", "circle: initial polar angle", 0.0),
+        Var("x_d", "output", "continuous", "Real", "m", "Reference position x_d"),
+        Var("y_d", "output", "continuous", "Real", "m", "Reference position y_d"),
+        Var("theta_d", "output", "continuous", "Real", "rad", "Reference heading theta_d (continuous)"),
+        Var("v_d", "output", "continuous", "Real", "m/s", "Reference speed v_d"),
+        Var("omega_d", "output", "continuous", "Real", "rad/s", "Reference turn rate omega_d"),
+    )
+
+    def _spec(self) -> dict:
+        if self.kind not in _PARAMS:
+            raise ValueError(f"parameter 'kind' = {self.kind!r} must be one of {', '.join(_PARAMS)}")
+        return {"kind": self.kind, **{k: getattr(self, k) for k in _PARAMS[self.kind]}}
+
+    def validate_parameters(self):
+        reference_from_dict(self._spec(), "reference")
+
+    def setup(self):
+        self.reference = reference_from_dict(self._spec(), "reference")
+        self._publish(self._start_time)
+
+    def _publish(self, t):
+        r = self.reference.sample(t)
+        self.x_d, self.y_d, self.theta_d, self.v_d, self.omega_d = r.x, r.y, r.theta, r.v, r.omega
+
+    def model_step(self, t, dt):
+        self._publish(t + dt)
+
+    def internal_state(self):
+        return {}
+
+    def restore_internal_state(self, state):
+        pass
+
+    def teardown(self):
+        self.reference = None

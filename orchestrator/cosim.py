@@ -1,0 +1,213 @@
+"""The fmpy master: reference, controller and plant FMUs stepped at a fixed communication step.
+
+Master algorithms
+-----------------
+``gauss-seidel`` (default): at each communication point t_k the controller gets the pose and reference at t_k and
+steps; its fresh command goes to the plant, which steps, then the reference steps.  No delay: the run equals the
+in-process loop.
+``jacobi``: every FMU gets the outputs of the previous communication point and all step "in parallel", as
+parallel hosts such as libcosim do; the plant therefore applies each command one step (h) late.
+
+The controller is evaluated at every point t_0..t_N (like the in-process loop), the plant and the reference are
+stepped N times.  Values go through preallocated ctypes arrays: nothing is looked up or parsed per step.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import (FMU2Slave, fmi2Boolean, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Integer, fmi2Real, fmi2ValueReference)
+from fmpy import calloc, free
+
+from fmu_src.fmi.package import ensure_built
+from fmu_src.law import DIAGNOSTIC_NAMES
+
+from .results import COMMANDS, POSE, REFERENCE, to_array
+
+
+class FMUError(RuntimeError):
+    """An FMU could not be loaded or returned an error; the message carries the FMU's own log."""
+
+
+_CTYPES = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}
+
+
+class Slave:
+    """One extracted and instantiated FMU with typed, preallocated value ports."""
+
+    def __init__(self, fmu_path: Path, instance_name: str, workdir: Path):
+        self.path = Path(fmu_path)
+        self.name = instance_name
+        self.messages: list[str] = []
+        if not self.path.is_file():
+            raise FMUError(f"{instance_name}: FMU not found: {self.path}")
+        try:
+            self.md = read_model_description(str(self.path))
+            self.unzipdir = extract(str(self.path), unzipdir=str(workdir / instance_name))
+        except Exception as exc:
+            raise FMUError(f"{instance_name}: cannot read {self.path}: {exc}") from None
+        self.vars = {v.name: v for v in self.md.modelVariables}
+        self._logger = fmi2CallbackLoggerTYPE(self._log)
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = self._logger
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzipdir,
+                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance_name)
+        self._instantiated = False
+
+    def _log(self, component, instance, status, category, message):
+        self.messages.append(f"[{(category or b'').decode(errors='replace')}] "
+                             f"{(message or b'').decode(errors='replace')}")
+
+    def call(self, what: str, fn, *args):
+        """Call an fmpy method, turning any failure into an FMUError with the FMU's last log lines."""
+        try:
+            return fn(*args)
+        except Exception as exc:
+            log = "; ".join(self.messages[-3:]) or "no log message"
+            raise FMUError(f"{self.name}: {what} failed ({exc}): {log}") from None
+
+    def start(self, start_time: float = 0.0) -> None:
+        self.call("fmi2Instantiate", self.fmu.instantiate, False, self._callbacks, False)
+        self._instantiated = True
+        self.call("fmi2SetupExperiment", self.fmu.setupExperiment, None, start_time, None)
+        self.call("fmi2EnterInitializationMode", self.fmu.enterInitializationMode)
+        self.call("fmi2ExitInitializationMode", self.fmu.exitInitializationMode)
+
+    def port(self, names, direction: str) -> "Port":
+        missing = [n for n in names if n not in self.vars]
+        if missing:
+            raise FMUError(f"{self.name}: the FMU has no variable(s) {', '.join(missing)}")
+        return Port(self, [self.vars[n] for n in names], direction)
+
+    def step(self, t: float, h: float) -> None:
+        status = self.fmu.fmi2DoStep(self.fmu.component, t, h, 1)
+        if status > 1:
+            raise FMUError(f"{self.name}: fmi2DoStep(t={t:g}, h={h:g}) returned status {status}: "
+                           + ("; ".join(self.messages[-3:]) or "no log message"))
+
+    def close(self) -> None:
+        if self._instantiated:
+            try:
+                self.fmu.terminate()
+            finally:
+                self.fmu.freeInstance()
+            self._instantiated = False
+
+
+class Port:
+    """Preallocated ctypes buffers for a fixed list of variables (grouped by type)."""
+
+    def __init__(self, slave: Slave, variables, direction: str):
+        self.slave = slave
+        self.order = []  # (group index, position) per variable, in the caller's order
+        groups: dict[str, list] = {}
+        for v in variables:
+            if v.type not in _CTYPES:
+                raise FMUError(f"{slave.name}: variable {v.name} has unsupported type {v.type}")
+            groups.setdefault(v.type, []).append(v)
+        self.groups = []
+        fmu = slave.fmu
+        for gi, (typ, vs) in enumerate(groups.items()):
+            vr = (fmi2ValueReference * len(vs))(*[v.valueReference for v in vs])
+            buf = (_CTYPES[typ] * len(vs))()
+            fn = getattr(fmu, f"fmi2{'Get' if direction == 'out' else 'Set'}{typ}")
+            self.groups.append((fn, vr, len(vs), buf, typ))
+        pos = {id(v): (gi, k) for gi, (typ, vs) in enumerate(groups.items()) for k, v in enumerate(vs)}
+        self.order = [pos[id(v)] for v in variables]
+        self.component = fmu.component
+
+    def bind(self) -> None:
+        """Pick up the component handle after instantiation."""
+        self.component = self.slave.fmu.component
+
+    def get(self) -> list:
+        for fn, vr, n, buf, _ in self.groups:
+            fn(self.component, vr, n, buf)
+        g = self.groups
+        return [g[gi][3][k] for gi, k in self.order]
+
+    def set(self, values) -> None:
+        g = self.groups
+        for (gi, k), value in zip(self.order, values):
+            g[gi][3][k] = value
+        for fn, vr, n, buf, _ in g:
+            fn(self.component, vr, n, buf)
+
+
+def simulate(scenario, variant: str, stop_time: float, step: float, master: str = "gauss-seidel",
+             fmu_dir=None, progress=None):
+    """Co-simulate the three FMUs; returns (signals, wall_time_s) like ``inprocess.simulate``."""
+    fmu_dir = Path(fmu_dir or "build/fmus")
+    paths = ensure_built(scenario, variant, fmu_dir)
+    workdir = Path(tempfile.mkdtemp(prefix="unicycle-cosim-"))
+    slaves = []
+    try:
+        ref = Slave(paths["UnicycleReference"], "reference", workdir)
+        ctrl = Slave(paths["UnicycleController"], "controller", workdir)
+        plant = Slave(paths["UnicyclePlant"], "plant", workdir)
+        slaves = [ref, ctrl, plant]
+        for s in slaves:
+            s.start(0.0)
+        ref_out = ref.port(REFERENCE, "out")
+        ctrl_in = ctrl.port((*POSE, *REFERENCE), "in")
+        ctrl_out = ctrl.port((*COMMANDS, *DIAGNOSTIC_NAMES), "out")
+        plant_in = plant.port(COMMANDS, "in")
+        plant_out = plant.port(POSE, "out")
+        for p in (ref_out, ctrl_in, ctrl_out, plant_in, plant_out):
+            p.bind()
+        n = int(round(stop_time / step))
+        chunk = max(1, n // 100)
+        rows = []
+        t0 = time.perf_counter()
+        pose, refv = plant_out.get(), ref_out.get()
+        if master == "gauss-seidel":
+            for k in range(n + 1):
+                t = k * step
+                ctrl_in.set(pose + refv)
+                ctrl.step(t, step)
+                cmd = ctrl_out.get()
+                rows.append((t, *pose, *refv, *cmd))
+                if k < n:
+                    plant_in.set(cmd[:2])
+                    plant.step(t, step)
+                    ref.step(t, step)
+                    pose, refv = plant_out.get(), ref_out.get()
+                if progress is not None and k % chunk == 0:
+                    progress(k, n)
+        elif master == "jacobi":
+            cmd = ctrl_out.get()
+            for k in range(n + 1):
+                t = k * step
+                ctrl_in.set(pose + refv)
+                plant_in.set(cmd[:2])
+                ctrl.step(t, step)
+                if k < n:
+                    plant.step(t, step)
+                    ref.step(t, step)
+                cmd = ctrl_out.get()
+                rows.append((t, *pose, *refv, *cmd))
+                if k < n:
+                    pose, refv = plant_out.get(), ref_out.get()
+                if progress is not None and k % chunk == 0:
+                    progress(k, n)
+        else:
+            raise ValueError(f"unknown master {master!r}")
+        wall = time.perf_counter() - t0
+        if progress is not None:
+            progress(n, n)
+    finally:
+        for s in slaves:
+            try:
+                s.close()
+            except Exception:
+                pass
+        shutil.rmtree(workdir, ignore_errors=True)
+    return to_array(rows), wall
