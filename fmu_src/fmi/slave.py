@@ -62,6 +62,7 @@ import json
 import math
 import pickle
 import sys
+import threading
 import traceback
 from pathlib import Path
 from typing import Any, Dict, List, NamedTuple, Optional, Sequence
@@ -202,6 +203,22 @@ def check_table(table: Sequence[Var]) -> None:
         for dep in tuple(v.depends) + tuple(v.init_depends or ()):
             if dep not in names:
                 raise ValueError(f"{where}: unknown dependency {dep!r}")
+
+
+_parked = threading.local()
+
+
+def _park(message: str) -> None:
+    """Remember an error raised where no instance is at hand (static hooks)."""
+    if not hasattr(_parked, "messages"):
+        _parked.messages = []
+    _parked.messages.append(message)
+
+
+def _drain_parked() -> List[str]:
+    messages = getattr(_parked, "messages", [])
+    _parked.messages = []
+    return messages
 
 
 def _finite(value: Any) -> bool:
@@ -473,6 +490,8 @@ class BaseSlave(Fmi2Slave):
         out = []
         for vr in vrs:
             if kind == "Integer" and vr == STATUS_VR:
+                for message in _drain_parked():
+                    self.report(Fmi2Status.error, message)
                 out.append(int(self._pending))
                 self._pending = Fmi2Status.ok
                 continue
@@ -570,7 +589,12 @@ class BaseSlave(Fmi2Slave):
             }
             # The wrapper keeps this object as the state handle: detach it from
             # the live model so later steps cannot mutate it.
-            return copy.deepcopy(state)
+            state = copy.deepcopy(state)
+            try:
+                pickle.dumps(state, protocol=4)
+            except Exception as exc:  # noqa: BLE001
+                raise TypeError(f"internal_state() must return picklable plain data: {exc}") from exc
+            return state
         except Exception as exc:  # noqa: BLE001
             self._exception("fmi2GetFMUstate", exc)
             return {"format": None}
@@ -601,16 +625,24 @@ class BaseSlave(Fmi2Slave):
         except Exception as exc:  # noqa: BLE001
             self._exception("fmi2SetFMUstate", exc)
 
-    def _fmu_state_to_bytes(self, state: Dict[str, Any]) -> bytes:
+    # pythonfmu calls these two on the *class*, so they are static; a failure is
+    # parked in a thread-local and reported by the status query that the shim
+    # makes right after the call, on the same thread.
+    @staticmethod
+    def _fmu_state_to_bytes(state: Dict[str, Any]) -> bytes:
         try:
             return pickle.dumps(state, protocol=4)
-        except Exception as exc:  # noqa: BLE001
-            self._exception("fmi2SerializeFMUstate (internal_state must be picklable plain data)", exc)
+        except Exception as exc:  # noqa: BLE001 - checked in _get_fmu_state already
+            _park(f"fmi2SerializeFMUstate: {type(exc).__name__}: {exc}")
             return b""
 
-    def _fmu_state_from_bytes(self, data: bytes) -> Dict[str, Any]:
+    @staticmethod
+    def _fmu_state_from_bytes(data: bytes) -> Dict[str, Any]:
         try:
-            return _StateUnpickler(io.BytesIO(bytes(data))).load()
+            state = _StateUnpickler(io.BytesIO(bytes(data))).load()
+            if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
+                raise ValueError("not an FMU state written by fmu_src.fmi")
+            return state
         except Exception as exc:  # noqa: BLE001
-            self._exception("fmi2DeSerializeFMUstate", exc)
+            _park(f"fmi2DeSerializeFMUstate: invalid serialized state: {type(exc).__name__}: {exc}")
             return {"format": None}

@@ -1,0 +1,405 @@
+"""Tests of the shared FMI plumbing (fmu_src.fmi) with the dummy casadi model."""
+from __future__ import annotations
+
+import ctypes
+import math
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree
+
+import numpy as np
+import pytest
+from fmpy import read_model_description
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Real, fmi2ValueReference)
+from fmpy.logging import addLoggerProxy
+from fmpy.validation import validate_fmu
+
+from fmu_src.fmi import build
+from fmu_src.fmi.model_description import validate_xsd
+
+TESTS = Path(__file__).resolve().parent
+DUMMY = TESTS / "fmus" / "dummy_model.py"
+# value references of the dummy model (table order)
+K, X0, U, W, Y, V, AREA, N = range(8)
+DT = 1e-3
+
+
+class Instance:
+    """An FMPy instance of the dummy FMU that records log messages and raw statuses."""
+
+    def __init__(self, fmu_dir: Path, name: str = "inst", logging_on: bool = False):
+        self.md = read_model_description(str(fmu_dir))
+        self.messages: list[tuple[int, str]] = []
+        self.callbacks = fmi2CallbackFunctions()
+        self.callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
+        self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(ctypes.CDLL(None).calloc)
+        self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(ctypes.CDLL(None).free)
+        addLoggerProxy(ctypes.byref(self.callbacks))
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=str(fmu_dir),
+                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+        self.fmu.instantiate(callbacks=self.callbacks, loggingOn=logging_on)
+        self.c = self.fmu.component
+        self.t = 0.0
+
+    def _log(self, env, name, status, category, message):
+        self.messages.append((status, message.decode()))
+
+    def init(self, **values):
+        self.fmu.setupExperiment(startTime=0.0)
+        self.fmu.enterInitializationMode()
+        for name, value in values.items():
+            self.fmu.setReal([self.vr(name)], [value])
+        self.fmu.exitInitializationMode()
+        self.t = 0.0
+        return self
+
+    def vr(self, name: str) -> int:
+        return next(v.valueReference for v in self.md.modelVariables if v.name == name)
+
+    def set_raw(self, vr: int, value: float) -> int:
+        return self.fmu.dll.fmi2SetReal(self.c, (fmi2ValueReference * 1)(vr), ctypes.c_size_t(1),
+                                        (fmi2Real * 1)(value))
+
+    def step_raw(self, t: float, h: float) -> int:
+        return self.fmu.dll.fmi2DoStep(self.c, fmi2Real(t), fmi2Real(h), 1)
+
+    def run(self, n: int, u=None, w=None) -> np.ndarray:
+        """Do ``n`` steps (optionally setting inputs first); return rows (y, v, area, n)."""
+        rows = []
+        for _ in range(n):
+            if u is not None:
+                self.fmu.setReal([U, W], [u, w])
+            self.fmu.doStep(self.t, DT)
+            self.t += DT
+            rows.append(self.fmu.getReal([Y, V, AREA]) + [float(self.fmu.getInteger([N])[0])])
+        return np.array(rows)
+
+    def free(self):
+        self.fmu.terminate()
+        self.fmu.freeInstance()
+
+
+# ----------------------------------------------------------------- the build
+def test_archive_layout(dummy_fmu):
+    names = set(zipfile.ZipFile(dummy_fmu).namelist())
+    assert {"binaries/linux64/DummyModel.so", "binaries/linux64/DummyModel_pythonfmu.so",
+            "resources/fmu_environment.json", "resources/dummy_model.py", "resources/slavemodule.txt",
+            "resources/fmu_src/fmi/slave.py", "resources/unicycle_fmu_boot.py"} <= names
+    assert not any(n.startswith("binaries/win64") for n in names)
+    assert not any("__pycache__" in n for n in names)
+
+
+def test_inner_binary_names_libpython(dummy_fmu_dir):
+    inner = dummy_fmu_dir / "binaries" / "linux64" / "DummyModel_pythonfmu.so"
+    needed = subprocess.run([build._patchelf(), "--print-needed", str(inner)], capture_output=True,
+                            text=True, check=True).stdout.split()
+    assert build.libpython_path().name in needed
+
+
+def test_validate_fmu_reports_nothing(dummy_fmu):
+    assert validate_fmu(str(dummy_fmu)) == []
+
+
+def test_xsd_validation(dummy_fmu):
+    assert validate_xsd(zipfile.ZipFile(dummy_fmu).read("modelDescription.xml")) == []
+
+
+def test_model_description_content(dummy_fmu):
+    root = ElementTree.fromstring(zipfile.ZipFile(dummy_fmu).read("modelDescription.xml"))
+    assert root.get("generationDateAndTime") is None
+    units = {u.get("name"): u.find("BaseUnit").attrib for u in root.iter("Unit")}
+    assert units["m"] == {"m": "1"} and units["rad/s"] == {"rad": "1", "s": "-1"}
+    svs = root.find("ModelVariables").findall("ScalarVariable")
+    assert all(sv.get("description") for sv in svs)
+    by_name = {sv.get("name"): sv for sv in svs}
+    assert by_name["u"].find("Real").get("start") == "0.0"
+    assert by_name["u"].find("Real").get("declaredType") == "Position"
+    assert by_name["y"].find("Real").get("start") is None  # initial="calculated"
+    ms = root.find("ModelStructure")
+    outputs = {u.get("index"): u.get("dependencies") for u in ms.find("Outputs")}
+    assert outputs == {"5": "", "6": "4", "7": "", "8": ""}  # v = w feeds through
+    initial = [u.get("index") for u in ms.find("InitialUnknowns")]
+    assert initial == ["5", "6", "7", "8"]
+    cs = root.find("CoSimulation")
+    assert cs.get("canGetAndSetFMUstate") == "true" and cs.get("canSerializeFMUstate") == "true"
+
+
+def test_guid_is_content_derived(dummy_fmu, tmp_path):
+    again = build.build_fmu(DUMMY, tmp_path / "a")
+    changed = build.build_fmu(DUMMY, tmp_path / "b", start_values={"k": 3.0})
+    guid = read_model_description(str(dummy_fmu)).guid
+    assert read_model_description(str(again)).guid == guid
+    assert again.read_bytes() == dummy_fmu.read_bytes()  # the whole archive is reproducible
+    assert read_model_description(str(changed)).guid != guid
+    md = read_model_description(str(changed))
+    assert next(v.start for v in md.modelVariables if v.name == "k") == "3.0"
+
+
+def test_build_rejects_bad_table(tmp_path):
+    script = tmp_path / "bad_model.py"
+    script.write_text("from fmu_src.fmi import BaseSlave, Var\n"
+                      "class Bad(BaseSlave):\n"
+                      "    VARIABLES = (Var('u', 'input', 'continuous', 'Real', None, 'no start'),)\n"
+                      "    def model_step(self, t, dt):\n        pass\n")
+    with pytest.raises(ValueError, match="'u': a start value is required"):
+        build.build_fmu(script, tmp_path)
+
+
+# ------------------------------------------------------------- running it
+def fmpy_trajectory(fmu_dir: Path, steps: int = 1000) -> np.ndarray:
+    inst = Instance(fmu_dir).init(u=1.0, w=0.25)
+    try:
+        return inst.run(steps)
+    finally:
+        inst.free()
+
+
+def run_host(exe: Path, fmu_dir: Path, *args: str) -> subprocess.CompletedProcess:
+    """Run the C host with an empty environment (no PYTHONPATH, no LD_PRELOAD)."""
+    return subprocess.run(["env", "-i", "PATH=/usr/bin:/bin", str(exe), str(fmu_dir), *args],
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_c_host_matches_fmpy(fmi2_host, dummy_fmu_dir):
+    proc = run_host(fmi2_host, dummy_fmu_dir, "--steps", "1000", "--dt", "1e-3",
+                    "--set", f"{U}=1", "--set", f"{W}=0.25", "--get", f"{Y},{V},{AREA}")
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert lines[-1] == "DONE"
+    host = np.array([[float(x) for x in line.split()[2:]] for line in lines if line.startswith("T ")])
+    ref = fmpy_trajectory(dummy_fmu_dir)[:, :3]
+    assert host.shape == (1000, 3)
+    assert np.array_equal(host, ref)  # same doubles, bit for bit
+    assert np.all(np.isfinite(host)) and host[-1, 0] > 0.9
+
+
+def test_c_host_two_instances_and_cycles(fmi2_host, dummy_fmu_dir):
+    proc = run_host(fmi2_host, dummy_fmu_dir, "--instances", "2", "--steps", "50", "--set", f"{U}=1",
+                    "--get", f"{Y}")
+    assert proc.returncode == 0, proc.stderr
+    finals = [line for line in proc.stdout.splitlines() if line.startswith("I")]
+    assert finals[0].split()[1] == finals[1].split()[1]
+    proc = run_host(fmi2_host, dummy_fmu_dir, "--cycles", "100", "--set", f"{U}=1")
+    assert proc.returncode == 0, proc.stderr
+    rss = dict(line.split() for line in proc.stdout.splitlines() if line.startswith("RSS"))
+    assert int(rss["RSS_LAST_KB"]) - int(rss["RSS_FIRST_KB"]) < 50 * 1024
+
+
+def test_c_host_nan_input_is_error(fmi2_host, dummy_fmu_dir):
+    proc = run_host(fmi2_host, dummy_fmu_dir, "--set", f"{U}=nan")
+    assert proc.returncode == 2
+    assert "FAILED fmi2SetReal 3" in proc.stdout
+    assert "input 'u' = nan rejected: value must be finite" in proc.stderr
+
+
+def test_c_host_rejects_wrong_guid(fmi2_host, dummy_fmu_dir, tmp_path):
+    import shutil
+
+    copy = tmp_path / "fmu"
+    shutil.copytree(dummy_fmu_dir, copy)
+    md = copy / "modelDescription.xml"
+    md.write_text(md.read_text().replace('guid="{', 'guid="{0'))
+    proc = run_host(fmi2_host, copy, "--steps", "1")
+    assert "FAILED fmi2Instantiate" in proc.stdout
+    assert "GUID does not match" in proc.stderr
+
+
+def test_libcosim_matches_fmpy(dummy_fmu, dummy_fmu_dir):
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimSlave import CosimLocalSlave
+
+    log_output_level(CosimLogLevel.ERROR)
+    execution = CosimExecution.from_step_size(step_size=1_000_000)  # ns
+    index = execution.add_local_slave(CosimLocalSlave(fmu_path=str(dummy_fmu), instance_name="dummy"))
+    observer = CosimObserver.create_last_value()
+    execution.add_observer(observer)
+    assert execution.real_initial_value(index, U, 1.0) and execution.real_initial_value(index, W, 0.25)
+    assert execution.step(1000)
+    got = observer.last_real_values(index, [Y, V, AREA]) + observer.last_integer_values(index, [N])
+    ref = fmpy_trajectory(dummy_fmu_dir)[-1]
+    np.testing.assert_allclose(got, ref, rtol=1e-12, atol=0)  # libcosim's time is integer ns
+
+
+def test_fmpy_simulate_fmu(dummy_fmu, dummy_fmu_dir):
+    from fmpy import simulate_fmu
+
+    res = simulate_fmu(str(dummy_fmu), stop_time=1.0, step_size=DT, output_interval=DT,
+                       start_values={"u": 1.0, "w": 0.25}, output=["y", "area"])
+    ref = fmpy_trajectory(dummy_fmu_dir)
+    # simulate_fmu derives each step size from its time grid: equal up to rounding
+    np.testing.assert_allclose([res["y"][-1], res["area"][-1]], ref[-1, [0, 2]], rtol=1e-12)
+
+
+# ----------------------------------------------------------------- state
+def test_state_get_set_and_serialize_round_trip(dummy_fmu_dir):
+    a = Instance(dummy_fmu_dir).init(u=1.0)
+    a.run(300, 1.0, 0.1)
+    state = a.fmu.getFMUstate()
+    blob = bytes(a.fmu.serializeFMUstate(state))
+    t_saved = a.t
+    first = a.run(200, -0.5, 0.3)
+    a.fmu.setFMUstate(state)
+    a.t = t_saved
+    again = a.run(200, -0.5, 0.3)
+    assert np.array_equal(first, again)  # includes the internal x and acc
+
+    b = Instance(dummy_fmu_dir, "b").init(u=7.0)  # different history
+    b.run(5, 7.0, 7.0)
+    b.fmu.setFMUstate(b.fmu.deSerializeFMUstate(blob))
+    b.t = t_saved
+    assert np.array_equal(b.run(200, -0.5, 0.3), first)
+    a.fmu.freeFMUstate(state)
+    a.free()
+    b.free()
+
+
+def test_state_survives_a_later_step_mutation(dummy_fmu_dir):
+    """The saved state must be a copy: numpy arrays of the model are mutated later."""
+    a = Instance(dummy_fmu_dir).init(u=1.0)
+    a.run(10)
+    state = a.fmu.getFMUstate()
+    y10 = a.fmu.getReal([Y])
+    a.run(10)
+    a.fmu.setFMUstate(state)
+    assert a.fmu.getReal([Y]) == y10
+    a.fmu.setFMUstate(state)  # the same state can be restored twice
+    assert a.fmu.getReal([Y]) == y10
+    a.free()
+
+
+def test_corrupt_serialized_state_is_error(dummy_fmu_dir):
+    a = Instance(dummy_fmu_dir).init()
+    bad = ctypes.create_string_buffer(b"not a pickle", 12)
+    state = ctypes.c_void_p()
+    status = a.fmu.dll.fmi2DeSerializeFMUstate(a.c, bad, ctypes.c_size_t(12), ctypes.byref(state))
+    assert status == 3
+    assert any("fmi2DeSerializeFMUstate" in m for _, m in a.messages)
+    a.free()
+
+
+def test_reset_equals_fresh(dummy_fmu_dir):
+    fresh = fmpy_trajectory(dummy_fmu_dir, 300)
+    a = Instance(dummy_fmu_dir).init(u=-3.0, w=2.0)
+    a.run(123, 5.0, 1.0)
+    a.fmu.reset()
+    a.init(u=1.0, w=0.25)
+    assert np.array_equal(a.run(300), fresh)
+    a.free()
+
+
+def test_two_instances_independent(dummy_fmu_dir):
+    solo = fmpy_trajectory(dummy_fmu_dir, 200)
+    a = Instance(dummy_fmu_dir, "a").init(u=1.0, w=0.25)
+    b = Instance(dummy_fmu_dir, "b")
+    b.fmu.setupExperiment(startTime=0.0)
+    b.fmu.enterInitializationMode()
+    b.fmu.setReal([K, X0], [10.0, -1.0])
+    b.fmu.exitInitializationMode()
+    rows_a, rows_b = [], []
+    for _ in range(200):
+        rows_a.append(a.run(1)[0])
+        rows_b.append(b.run(1, -2.0, 9.0)[0])
+    assert np.array_equal(np.array(rows_a), solo)
+    assert not np.allclose(np.array(rows_b)[:, 0], solo[:, 0])
+    a.free()
+    b.free()
+
+
+def test_instantiate_free_cycles_in_process(dummy_fmu_dir):
+    for k in range(20):
+        inst = Instance(dummy_fmu_dir, f"c{k}").init(u=1.0)
+        inst.run(3)
+        inst.free()
+
+
+# ----------------------------------------------------------------- errors
+@pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])
+def test_non_finite_input_is_error_with_message(dummy_fmu_dir, value):
+    a = Instance(dummy_fmu_dir).init(u=1.0)
+    a.run(5)
+    state = a.fmu.getFMUstate()
+    y = a.fmu.getReal([Y])
+    assert a.set_raw(U, value) == 3  # fmi2Error
+    status, message = a.messages[-1]
+    assert status == 3 and "'u'" in message and "must be finite" in message
+    assert a.fmu.getReal([U]) == [1.0]  # rejected value not stored
+    assert a.step_raw(a.t, DT) == 3  # error state: no stepping until restored
+    assert a.fmu.getReal([Y]) == y and all(math.isfinite(x) for x in a.fmu.getReal([Y, V, AREA]))
+    a.fmu.setFMUstate(state)  # recovery as the standard describes
+    assert a.step_raw(a.t, DT) == 0
+    a.free()
+
+
+def test_non_positive_step_is_error(dummy_fmu_dir):
+    for h in (-DT, 0.0, math.nan):
+        a = Instance(dummy_fmu_dir).init()
+        assert a.step_raw(0.0, h) == 3
+        assert "communicationStepSize" in a.messages[-1][1]
+        a.free()
+
+
+def test_discontinuous_time_is_error(dummy_fmu_dir):
+    a = Instance(dummy_fmu_dir).init()
+    a.run(10)
+    assert a.step_raw(0.5, DT) == 3
+    status, message = a.messages[-1]
+    assert status == 3 and "does not continue" in message and "0.5" in message
+    b = Instance(dummy_fmu_dir, "b").init()
+    b.run(10)
+    assert b.step_raw(b.t - DT, DT) == 3  # going back in time
+    a.free()
+    b.free()
+
+
+def test_invalid_parameter_is_error_at_exit_initialization(dummy_fmu_dir):
+    for name, value, text in (("k", -1.0, "violates min = 0.0"), ("k", 5e3, "must be <= 1000")):
+        a = Instance(dummy_fmu_dir)
+        a.fmu.setupExperiment(startTime=0.0)
+        a.fmu.enterInitializationMode()
+        a.fmu.setReal([K], [value])
+        assert a.fmu.dll.fmi2ExitInitializationMode(a.c) == 3
+        status, message = a.messages[-1]
+        assert status == 3 and "'k'" in message and text in message
+        a.free()
+
+
+def test_setting_outputs_or_fixed_parameters_late_is_error(dummy_fmu_dir):
+    a = Instance(dummy_fmu_dir).init()
+    assert a.set_raw(Y, 1.0) == 3
+    assert "only inputs and parameters" in a.messages[-1][1]
+    b = Instance(dummy_fmu_dir, "b").init()
+    assert b.set_raw(K, 1.0) == 3
+    assert "fixed parameters" in b.messages[-1][1]
+    a.free()
+    b.free()
+
+
+def test_debug_messages_follow_logging_on(dummy_fmu_dir):
+    quiet = Instance(dummy_fmu_dir, logging_on=False).init()
+    quiet.set_raw(U, math.nan)
+    assert [s for s, _ in quiet.messages] == [3]  # errors are always delivered
+    quiet.free()
+
+
+# --------------------------------------------------------------- bootstrap
+def test_environment_override_variable(dummy_fmu_dir, tmp_path, monkeypatch):
+    """UNICYCLE_FMU_PYTHONPATH replaces the recorded site-packages (checked in-process)."""
+    sys.path.insert(0, str(dummy_fmu_dir / "resources"))
+    try:
+        import unicycle_fmu_boot as boot
+    finally:
+        sys.path.pop(0)
+    extra = tmp_path / "site"
+    extra.mkdir()
+    monkeypatch.setenv(boot.ENV_VAR, str(extra))
+    before = list(sys.path)
+    try:
+        assert boot.activate(str(dummy_fmu_dir / "resources")) == [str(extra)]
+    finally:
+        sys.path[:] = before
+        sys.modules.pop("unicycle_fmu_boot", None)
