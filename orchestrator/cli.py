@@ -1,4 +1,4 @@
-"""The ``unicycle-cosim`` command line: design, build, run, check.
+"""unicycle-cosim: design, build, run and check the robust unicycle controller and its FMUs.
 
 Exit status of ``run``: 0 all constraints held, 3 a constraint was violated (0 with --allow-violations),
 2 bad arguments or scenario, 1 an FMU or solver error.
@@ -88,7 +88,11 @@ def main(argv=None) -> int:
             from fmu_src.fmi.package import build_all
 
             sc = resolve_scenario(args.scenario)
-            paths = build_all(sc, args.variant, Path(args.out_dir), quiet=args.quiet)
+            update, close = _progress_bar(args.quiet, "building FMUs")
+            try:
+                paths = build_all(sc, args.variant, Path(args.out_dir), progress=update)
+            finally:
+                close()
             for p in paths:
                 print(p)
             return EXIT_OK

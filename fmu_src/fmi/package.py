@@ -54,7 +54,16 @@ def start_values(scenario: Scenario, variant: str) -> dict[str, dict]:
     return {"UnicycleReference": ref, "UnicycleController": {"variant": variant}, "UnicyclePlant": plant}
 
 
-def build_all(scenario: Scenario, variant: str, out_dir: str | Path, quiet: bool = True, progress=None) -> list[Path]:
+def _design_resource(d) -> bytes:
+    """The design JSON without its run-time measurements (design and LMI solve times), so that the same
+    sources and scenario give the same FMU content and GUID."""
+    data = d.to_dict()
+    data.pop("design_time_s", None)
+    data["lmi"].pop("solve_time_s", None)
+    return (json.dumps(data, indent=2) + "\n").encode()
+
+
+def build_all(scenario: Scenario, variant: str, out_dir: str | Path, progress=None) -> list[Path]:
     """Build the three FMUs into ``out_dir``; return their paths (reference, controller, plant)."""
     if variant not in VARIANTS:
         raise ValueError(f"unknown variant {variant!r}; expected one of {', '.join(VARIANTS)}")
@@ -63,7 +72,7 @@ def build_all(scenario: Scenario, variant: str, out_dir: str | Path, quiet: bool
     (out / STAMP).unlink(missing_ok=True)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        designs = {f"design-{v}.json": design(scenario, v).to_json().encode() + b"\n" for v in VARIANTS}
+        designs = {f"design-{v}.json": _design_resource(design(scenario, v)) for v in VARIANTS}
     starts = start_values(scenario, variant)
     scenario_json = json.dumps(scenario.to_dict(), indent=1, sort_keys=True).encode()
     paths = []
