@@ -188,6 +188,17 @@ def test_c_host_two_instances_and_cycles(fmi2_host, dummy_fmu_dir):
     assert int(rss["RSS_LAST_KB"]) - int(rss["RSS_FIRST_KB"]) < 50 * 1024
 
 
+def test_exit_with_live_casadi_instances_is_clean(fmi2_host, dummy_fmu_dir):
+    """Hosts that exit without fmi2FreeInstance must not crash (C host and Python host)."""
+    proc = run_host(fmi2_host, dummy_fmu_dir, "--instances", "2", "--steps", "20", "--get", f"{Y}", "--no-free")
+    assert proc.returncode == 0 and proc.stdout.endswith("DONE\n"), proc.stderr
+    code = ("import sys; sys.path.insert(0, sys.argv[2]); from pathlib import Path; "
+            "from test_fmi_plumbing import Instance; Instance(Path(sys.argv[1])).init(u=1.0).run(20)")
+    proc = subprocess.run([sys.executable, "-c", code, str(dummy_fmu_dir), str(TESTS)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+
+
 def test_c_host_nan_input_is_error(fmi2_host, dummy_fmu_dir):
     proc = run_host(fmi2_host, dummy_fmu_dir, "--set", f"{U}=nan")
     assert proc.returncode == 2

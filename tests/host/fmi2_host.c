@@ -16,6 +16,8 @@
  *   --cycles N       instantiate/initialise/step/free N times and print
  *                    the resident set size after the first and last cycle
  *   --instances K    run K instances side by side (default 1)
+ *   --no-free        leave the instances alive (no fmi2Terminate/FreeInstance,
+ *                    no dlclose) and exit: the FMU must not crash the exit
  *
  * Output lines:
  *   "T <time> <v1> <v2> ..."  after every step of instance 0 (with --get)
@@ -168,10 +170,10 @@ static void print_values(const char *prefix, fmi2Component c) {
 
 int main(int argc, char **argv) {
     const char *dir;
-    char path[PATH_MAX + 64], absdir[PATH_MAX], uri[PATH_MAX + 32], id[256], guid[256];
+    char path[PATH_MAX + 512], absdir[PATH_MAX], uri[PATH_MAX + 32], id[256], guid[256];
     char *xml;
     long steps = 1000, cycles = 0, k, i;
-    int instances = 1, a;
+    int instances = 1, no_free = 0, a;
     double dt = 1e-3;
     void *lib;
     fmi2Component comps[8];
@@ -183,6 +185,7 @@ int main(int argc, char **argv) {
         else if (!strcmp(argv[a], "--dt") && a + 1 < argc) dt = atof(argv[++a]);
         else if (!strcmp(argv[a], "--cycles") && a + 1 < argc) cycles = atol(argv[++a]);
         else if (!strcmp(argv[a], "--instances") && a + 1 < argc) instances = atoi(argv[++a]);
+        else if (!strcmp(argv[a], "--no-free")) no_free = 1;
         else if (!strcmp(argv[a], "--set") && a + 1 < argc && n_set < MAX_VARS) {
             char *eq = strchr(argv[++a], '=');
             if (!eq) return 1;
@@ -248,12 +251,13 @@ int main(int argc, char **argv) {
             char prefix[16];
             snprintf(prefix, sizeof prefix, "I%ld", k);
             print_values(prefix, comps[k]);
+            if (no_free) continue;
             check(api.terminate(comps[k]), "fmi2Terminate");
             api.freeInstance(comps[k]);
         }
     }
     fflush(stdout);
-    dlclose(lib);
+    if (!no_free) dlclose(lib);
     printf("DONE\n");
     fflush(stdout);
     return 0;
