@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import ctypes
+import json
 import math
 import subprocess
 import sys
@@ -204,6 +205,18 @@ def test_c_host_nan_input_is_error(fmi2_host, dummy_fmu_dir):
     assert proc.returncode == 2
     assert "FAILED fmi2SetReal 3" in proc.stdout
     assert "input 'u' = nan rejected: value must be finite" in proc.stderr
+
+
+def test_c_host_environment_override(fmi2_host, dummy_fmu_dir):
+    """UNICYCLE_FMU_PYTHONPATH replaces the recorded site-packages in a non-Python host."""
+    site_dir = json.loads((dummy_fmu_dir / "resources" / "fmu_environment.json").read_text())["site_packages"][0]
+    for value, ok in ((site_dir, True), ("/nonexistent", False)):
+        proc = subprocess.run(["env", "-i", "PATH=/usr/bin:/bin", f"UNICYCLE_FMU_PYTHONPATH={value}",
+                               str(fmi2_host), str(dummy_fmu_dir), "--steps", "5"],
+                              capture_output=True, text=True, timeout=300)
+        assert (proc.returncode == 0) is ok, proc.stderr
+        if not ok:
+            assert "UNICYCLE_FMU_PYTHONPATH do not exist: ['/nonexistent']" in proc.stderr
 
 
 def test_c_host_rejects_wrong_guid(fmi2_host, dummy_fmu_dir, tmp_path):

@@ -39,6 +39,7 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
+import sys
 import sysconfig
 import tempfile
 from pathlib import Path
@@ -170,6 +171,15 @@ static int load_inner(void) {
     pthread_mutex_lock(&load_lock);
     if (load_state != 0) { pthread_mutex_unlock(&load_lock); return load_state > 0 ? 0 : -1; }
     load_state = -1;
+    {
+        /* A Python host of another version would get a second, incompatible runtime. */
+        const char *(*host_version)(void) = (const char *(*)(void))dlsym(RTLD_DEFAULT, "Py_GetVersion");
+        if (host_version && strncmp(host_version(), SHIM_PY_VERSION, strlen(SHIM_PY_VERSION)) != 0) {
+            snprintf(load_error, sizeof load_error, "FMU built for Python %s cannot run in a Python %.16s host",
+                     SHIM_PY_VERSION, host_version());
+            goto out;
+        }
+    }
     if (!dlopen(SHIM_LIBPYTHON, RTLD_NOW | RTLD_GLOBAL | RTLD_NODELETE)) {
         snprintf(load_error, sizeof load_error, "cannot load %s: %s", SHIM_LIBPYTHON, dlerror());
         goto out;
@@ -378,6 +388,7 @@ def compile_shim(out: Path, *, inner_name: str, guid: str, libpython: str, pytho
         f"#define SHIM_LIBPYTHON {c_string(libpython)}",
         f"#define SHIM_PYTHON_HOME {c_string(python_home)}",
         f"#define SHIM_PYTHON_EXE {c_string(python_exe)}",
+        f"#define SHIM_PY_VERSION {c_string('%d.%d.' % sys.version_info[:2])}",
         f"#define SHIM_STATUS_VR {STATUS_VR}u",
         f"#define SHIM_CONTROL_VR {CONTROL_VR}u",
         f"#define SHIM_CONTROL_RELEASE {CONTROL_RELEASE}",

@@ -39,6 +39,13 @@ replaced by underscores).  Hooks:
 ``teardown()``
     Optional: release run-time objects explicitly (fmi2FreeInstance/Reset).
 
+No ``reset()`` hook is needed: on ``fmi2Reset`` pythonfmu's wrapper
+constructs a new instance of the class (after the shim made the old one drop
+its run-time objects), so a run after a reset equals a fresh instance.
+``fmi2GetFMUstate`` captures time, phase, every registered variable and
+``internal_state()`` (deep-copied); serialisation uses pickle restricted to
+plain data and numpy arrays on load.
+
 Error semantics.  A Python exception that escapes into pythonfmu 0.7.0's C++
 wrapper is reported as ``fmi2Fatal`` with the text "unknown error", and
 ``do_step`` returning ``False`` becomes ``fmi2Discard``; neither is what the
