@@ -108,6 +108,15 @@ def test_xsd_validation(dummy_fmu):
     assert validate_xsd(zipfile.ZipFile(dummy_fmu).read("modelDescription.xml")) == []
 
 
+def test_fmu_manipulation_toolbox_check(dummy_fmu):
+    pytest.importorskip("fmu_manipulation_toolbox")
+    exe = Path(sys.executable).with_name("fmutool")
+    proc = subprocess.run([str(exe), "-input", str(dummy_fmu), "-check"], capture_output=True, text=True,
+                          timeout=300)
+    out = proc.stdout + proc.stderr
+    assert "compliant with FMI-2.0" in out and "No semantic error" in out, out
+
+
 def test_model_description_content(dummy_fmu):
     root = ElementTree.fromstring(zipfile.ZipFile(dummy_fmu).read("modelDescription.xml"))
     assert root.get("generationDateAndTime") is None
