@@ -303,7 +303,7 @@ def build_fmu(
         files[f"binaries/linux64/{model_id}.so"] = shim_path.read_bytes()
 
         target = out_dir / f"{model_id}.fmu"
-        partial = out_dir / f".{model_id}.fmu.partial"
+        partial = out_dir / f".{model_id}.{os.getpid()}.fmu.partial"
         with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
             for name in sorted(files):
                 info = zipfile.ZipInfo(name, date_time=_ZIP_TIME)
