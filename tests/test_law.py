@@ -1,0 +1,232 @@
+"""Tests of fmu_src/law.py: input checks, state save/restore, reset, actuator limits and the predictor inclusion."""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from fmu_src.design import VARIANTS, design
+from fmu_src.law import DIAGNOSTIC_NAMES, FEEDBACK, ControlLaw, LawInputError
+from fmu_src.scenario import Scenario
+from plant_model import UnicyclePlant
+
+_SOLVE_TIME = DIAGNOSTIC_NAMES.index("mpc_solve_time")  # wall-clock, the only non-deterministic output
+
+
+@pytest.fixture(scope="module")
+def scenario() -> Scenario:
+    return Scenario.preset("paper")
+
+
+@pytest.fixture(scope="module")
+def designs(scenario) -> dict:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return {v: design(scenario, v) for v in VARIANTS}
+
+
+@pytest.fixture(scope="module")
+def ref_samples(scenario):
+    """The reference on the 1 ms grid over [0, 1.5] s, sampled once."""
+    ref = scenario.reference()
+    out = []
+    for k in range(1501):
+        r = ref.sample(k * scenario.step_size)
+        out.append((r.x, r.y, r.theta, r.v, r.omega))
+    return out
+
+
+def _outputs(v, w, diag) -> tuple:
+    vals = list(diag.values())
+    vals[_SOLVE_TIME] = 0.0
+    return (v, w, *vals)
+
+
+def _run(law, plant, refs, k0, k1, dt):
+    """Step the closed loop from sample k0 to k1 (exclusive); return the law's outputs at each step."""
+    out = []
+    for k in range(k0, k1):
+        t = k * dt
+        v, w, diag = law.step(t, plant.pose, refs[k], dt)
+        out.append(_outputs(v, w, diag))
+        plant.step(t, dt, v, w)
+    return out
+
+
+# ----------------------------------------------------------------------------------------------- bad inputs
+GOOD_POSE = (1.5, 1.5, 1.5)
+GOOD_REF = (1.0, 0.0, math.pi / 2, 0.42, 0.0)
+POSE_NAMES = ("x", "y", "theta")
+REF_NAMES = ("x_d", "y_d", "theta_d", "v_d", "omega_d")
+
+
+def _bad_cases():
+    cases = []
+    for i, name in enumerate(POSE_NAMES):
+        for bad in (float("nan"), float("inf")):
+            pose = list(GOOD_POSE)
+            pose[i] = bad
+            cases.append(pytest.param(0.0, pose, GOOD_REF, 1e-3, rf"^{name} must be finite", id=f"pose-{name}-{bad}"))
+    for i, name in enumerate(REF_NAMES):
+        for bad in (float("nan"), float("-inf")):
+            ref = list(GOOD_REF)
+            ref[i] = bad
+            cases.append(pytest.param(0.0, GOOD_POSE, ref, 1e-3, rf"^{name} must be finite", id=f"ref-{name}-{bad}"))
+    cases += [
+        pytest.param(float("nan"), GOOD_POSE, GOOD_REF, 1e-3, r"^t must be finite", id="t-nan"),
+        pytest.param(0.0, GOOD_POSE, GOOD_REF, 0.0, r"^dt must be > 0", id="dt-zero"),
+        pytest.param(0.0, GOOD_POSE, GOOD_REF, -1e-3, r"^dt must be > 0", id="dt-negative"),
+        pytest.param(0.0, GOOD_POSE, GOOD_REF, float("nan"), r"^dt must be finite", id="dt-nan"),
+        pytest.param(0.0, GOOD_POSE[:2], GOOD_REF, 1e-3, r"pose", id="pose-too-short"),
+        pytest.param(0.0, (*GOOD_POSE, 0.0), GOOD_REF, 1e-3, r"pose", id="pose-too-long"),
+        pytest.param(0.0, GOOD_POSE, GOOD_REF[:4], 1e-3, r"reference", id="reference-too-short"),
+        pytest.param(0.0, GOOD_POSE, (*GOOD_REF, 0.0), 1e-3, r"reference", id="reference-too-long"),
+    ]
+    return cases
+
+
+@pytest.mark.parametrize("variant", ["corrected", "paper"])
+@pytest.mark.parametrize("t, pose, ref, dt, message", _bad_cases())
+def test_bad_input_raises_naming_it(designs, variant, t, pose, ref, dt, message):
+    law = ControlLaw(designs[variant])
+    before = json.dumps(law.internal_state())
+    with pytest.raises(LawInputError, match=message):
+        law.step(t, pose, ref, dt)
+    assert json.dumps(law.internal_state()) == before  # a rejected call changes nothing
+
+
+def test_rejected_input_mid_run_does_not_disturb_the_run(designs, scenario, ref_samples):
+    dt = scenario.step_size
+    law_a, law_b = ControlLaw(designs["corrected"]), ControlLaw(designs["corrected"])
+    plant_a = UnicyclePlant(scenario.pose0, scenario.d1, scenario.d2)
+    plant_b = UnicyclePlant(scenario.pose0, scenario.d1, scenario.d2)
+    a = _run(law_a, plant_a, ref_samples, 0, 100, dt)
+    b = _run(law_b, plant_b, ref_samples, 0, 50, dt)
+    with pytest.raises(LawInputError):
+        law_b.step(50 * dt, (float("nan"), 0.0, 0.0), ref_samples[50], dt)
+    b += _run(law_b, plant_b, ref_samples, 50, 100, dt)
+    assert a == b
+    assert issubclass(LawInputError, ValueError)
+
+
+# ----------------------------------------------------------------------------------------------- state
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_internal_state_round_trip_is_bit_identical(designs, scenario, ref_samples, variant):
+    dt = scenario.step_size
+    law = ControlLaw(designs[variant])
+    plant = UnicyclePlant(scenario.pose0, scenario.d1, scenario.d2)
+    _run(law, plant, ref_samples, 0, 1000, dt)
+    saved_law = json.loads(json.dumps(law.internal_state()))   # as an FMU serialises it
+    saved_plant = plant.internal_state()
+    first = _run(law, plant, ref_samples, 1000, 1200, dt)
+    # restore into a brand-new law object, as after FMU instantiation + set state
+    law2 = ControlLaw(designs[variant])
+    law2.restore_internal_state(saved_law)
+    plant.restore_internal_state(saved_plant)
+    second = _run(law2, plant, ref_samples, 1000, 1200, dt)
+    assert len(first) == 200
+    assert first == second
+    # and into the same object
+    law.restore_internal_state(saved_law)
+    plant.restore_internal_state(saved_plant)
+    assert _run(law, plant, ref_samples, 1000, 1200, dt) == first
+
+
+def test_round_trip_covers_mpc_solves(designs, scenario, ref_samples):
+    """The 200 replayed steps of the corrected variant include warm-started MPC solves (t = 1.00 .. 1.15 s)."""
+    dt = scenario.step_size
+    law = ControlLaw(designs["corrected"])
+    plant = UnicyclePlant(scenario.pose0, scenario.d1, scenario.d2)
+    _run(law, plant, ref_samples, 0, 1000, dt)
+    calls = law.counters["mpc_calls"]
+    _run(law, plant, ref_samples, 1000, 1200, dt)
+    assert law.counters["mpc_calls"] - calls == 4
+    assert law.counters["mpc_failures"] == 0
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_reset_equals_fresh(designs, scenario, ref_samples, variant):
+    dt = scenario.step_size
+    fresh = ControlLaw(designs[variant])
+    fresh_state = json.dumps(fresh.internal_state())
+    used = ControlLaw(designs[variant])
+    _run(used, UnicyclePlant(scenario.pose0, scenario.d1, scenario.d2), ref_samples, 0, 400, dt)
+    assert json.dumps(used.internal_state()) != fresh_state
+    used.reset()
+    assert json.dumps(used.internal_state()) == fresh_state
+    a = _run(fresh, UnicyclePlant(scenario.pose0, scenario.d1, scenario.d2), ref_samples, 0, 300, dt)
+    b = _run(used, UnicyclePlant(scenario.pose0, scenario.d1, scenario.d2), ref_samples, 0, 300, dt)
+    assert a == b
+
+
+# ----------------------------------------------------------------------------------------------- limits
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_commands_within_actuator_sets_in_closed_loop(designs, scenario, ref_samples, variant):
+    dt = scenario.step_size
+    law = ControlLaw(designs[variant])
+    plant = UnicyclePlant(scenario.pose0, scenario.d1, scenario.d2)
+    (vlo, vhi), (wlo, whi) = scenario.v_set, scenario.omega_set
+    sat = 0
+    for k in range(1500):
+        t = k * dt
+        v, w, diag = law.step(t, plant.pose, ref_samples[k], dt)
+        assert vlo <= v <= vhi and wlo <= w <= whi, (t, v, w)
+        assert all(math.isfinite(x) for x in diag.values())
+        sat += diag.saturated_v or diag.saturated_omega
+        plant.step(t, dt, v, w)
+    if variant != "corrected":
+        assert sat > 0  # the clamp is exercised: the paper's law saturates
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_commands_within_actuator_sets_on_random_inputs(designs, scenario, variant):
+    law = ControlLaw(designs[variant])
+    rng = np.random.default_rng(2024)
+    (vlo, vhi), (wlo, whi) = scenario.v_set, scenario.omega_set
+    dt = 1e-3
+    for k in range(200):
+        pose = rng.uniform(-20, 20, 3)
+        ref = (*rng.uniform(-2, 2, 2), rng.uniform(-50, 50), rng.uniform(0.0, 3.0), rng.uniform(-5, 5))
+        v, w, diag = law.step(k * dt, pose, ref, dt)
+        assert vlo <= v <= vhi and wlo <= w <= whi
+        assert diag.saturated_v == (not vlo <= ref[3] * math.cos(diag.e[0]) - (diag.u0[1] + diag.u1[1]) <= vhi)
+
+
+# ----------------------------------------------------------------------------------------------- predictor
+def _inclusion_in_feedback(d, sc, seconds):
+    law = ControlLaw(d)
+    ref = sc.reference()
+    plant = UnicyclePlant(sc.pose0, sc.d1, sc.d2)
+    dt = sc.step_size
+    n_feedback, worst = 0, -math.inf
+    for k in range(int(round(seconds / dt)) + 1):
+        t = k * dt
+        r = ref.sample(t)
+        v, w, diag = law.step(t, plant.pose, (r.x, r.y, r.theta, r.v, r.omega), dt)
+        if diag.mode == FEEDBACK:
+            n_feedback += 1
+            z, e = np.array(diag.z), np.array(diag.e)
+            worst = max(worst, float(np.max(np.concatenate([z[:3] - e, e - z[3:]]))))
+        plant.step(t, dt, v, w)
+    return n_feedback, worst
+
+
+@pytest.mark.parametrize("case", ["paper", "random-start-piecewise-d"])
+def test_predictor_inclusion_holds_in_feedback_mode(designs, scenario, case):
+    if case == "paper":
+        sc, d = scenario, designs["corrected"]
+    else:
+        sc = scenario.replace(
+            initial={"pose": [-1.2, 0.7, 2.5]},
+            perturbations={"d1": {"kind": "piecewise_random", "low": -0.6, "high": 0.6, "hold": 0.4, "seed": 5},
+                           "d2": {"kind": "piecewise_random", "low": -0.5, "high": 0.6, "hold": 0.9, "seed": 6}})
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            d = design(sc, "corrected")
+    n_feedback, worst = _inclusion_in_feedback(d, sc, 12.0)
+    assert n_feedback > 5000          # most of the 12 s are spent in feedback mode
+    assert worst <= 1e-12, worst       # lower <= e <= upper at every feedback step

@@ -1,0 +1,202 @@
+"""Tests of fmu_src/mpc.py: the sliding MPC of the corrected variant, Problem 1 (IntervalMPC), and the law's fallback
+to the state feedback when a solve fails."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from fmu_src.design import design
+from fmu_src.law import FEEDBACK, MPC, MPC_STATUS_CODES, ControlLaw
+from fmu_src.mpc import IntervalMPC, MPCResult, SlidingMPC
+from fmu_src.scenario import Scenario
+from plant_model import UnicyclePlant
+
+
+@pytest.fixture(scope="module")
+def scenario() -> Scenario:
+    return Scenario.preset("paper")
+
+
+@pytest.fixture(scope="module")
+def designs(scenario) -> dict:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return {v: design(scenario, v) for v in ("corrected", "paper-published", "paper")}
+
+
+@pytest.fixture(scope="module")
+def ref0(scenario):
+    r = scenario.reference().sample(0.0)
+    return (r.x, r.y, r.theta, r.v, r.omega)
+
+
+def _sliding(d) -> SlidingMPC:
+    return SlidingMPC(d.mpc, d.lmi["P"], d.limits)
+
+
+def _check_hard_constraints(res: MPCResult, d, ref):
+    N = int(d.mpc["horizon"])
+    assert res.controls.shape == (N, 2)
+    assert res.states.shape == (N + 1, 3)
+    assert np.all(np.isfinite(res.controls)) and np.all(np.isfinite(res.states))
+    tau1, tau2 = d.mpc["tau_bar"]
+    assert np.all(np.abs(res.controls[:, 0]) <= tau1 + 1e-6)
+    assert np.all(np.abs(res.controls[:, 1]) <= tau2 + 1e-6)
+    # |w_d - u0_1| <= rho2_max on the whole plan (w_d is held over the horizon)
+    assert np.all(np.abs(ref[4] - res.controls[:, 0]) <= d.mpc["rho2_max"] + 1e-6)
+    assert res.u0 == (res.controls[0, 0], res.controls[0, 1])
+
+
+def test_sliding_mpc_from_the_paper_e0(designs, ref0):
+    d = designs["corrected"]
+    mpc = _sliding(d)
+    res = mpc.solve(d.e0, ref0)
+    assert res.success, res.status
+    assert res.status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+    _check_hard_constraints(res, d, ref0)
+    np.testing.assert_allclose(res.states[0], d.e0, atol=1e-12)
+    assert res.slack >= -1e-6 and math.isfinite(res.slack)
+    assert res.solve_time_s >= 0.0
+
+
+def test_sliding_mpc_plan_reduces_the_error(designs, ref0):
+    """The predicted error at the end of the horizon is much smaller than e0 (the plan makes progress)."""
+    d = designs["corrected"]
+    res = _sliding(d).solve(d.e0, ref0)
+    assert np.linalg.norm(res.states[-1]) < 0.5 * np.linalg.norm(d.e0)
+
+
+def test_sliding_mpc_warm_start_is_reused(designs, ref0):
+    d = designs["corrected"]
+    mpc = _sliding(d)
+    first = mpc.solve(d.e0, ref0)
+    cold_iterations = mpc._solver.stats()["iter_count"]
+    memory = mpc.warm_start()
+    assert first.success
+    # the memory holds the solution just found (controls first, column-major)
+    np.testing.assert_allclose(np.array(memory["x0"][:2 * mpc.N]).reshape(mpc.N, 2), first.controls, atol=1e-12)
+    second = mpc.solve(d.e0, ref0)
+    assert second.success, second.status
+    assert mpc._solver.stats()["iter_count"] < cold_iterations
+    np.testing.assert_allclose(second.controls, first.controls, atol=1e-5)
+    # set_warm_start restores the memory exactly; reset forgets it
+    other = _sliding(d)
+    other.set_warm_start(memory)
+    assert other.warm_start() == memory
+    other.reset()
+    assert not np.any(other.warm_start()["lam_g"])
+
+
+def test_sliding_mpc_from_a_far_error_returns_finite(designs, ref0):
+    d = designs["corrected"]
+    mpc = _sliding(d)
+    for e in ([3.0, 5.0, -5.0], [1e6, -1e6, 1e6]):
+        res = mpc.solve(e, ref0)
+        assert isinstance(res.success, bool)
+        assert all(math.isfinite(u) for u in res.u0)
+        assert np.all(np.isfinite(res.controls)) and np.all(np.isfinite(res.states))
+        if not res.success:
+            assert res.u0 == (0.0, 0.0)
+    # and it still solves the nominal problem afterwards (a failure resets the warm start)
+    assert mpc.solve(d.e0, ref0).success
+
+
+@pytest.mark.parametrize("scale", [1.0, 10.0, 1e3])
+def test_interval_mpc_published_returns_without_nan(designs, scale):
+    d = designs["paper-published"]
+    mpc = IntervalMPC(d.mpc, d.predictor, d.lmi["P"], d.switching["threshold"])
+    z0 = np.array(d.z0["lower"] + d.z0["upper"]) * scale
+    res = mpc.solve(z0)
+    assert isinstance(res.success, bool) and isinstance(res.status, str) and res.status
+    assert all(math.isfinite(u) for u in res.u0)
+    assert res.controls.shape == (mpc.N, 2) and res.states.shape == (mpc.N + 1, 6)
+    assert np.all(np.isfinite(res.controls)) and np.all(np.isfinite(res.states))
+    assert math.isfinite(res.solve_time_s)
+    if res.success:
+        tau1, tau2 = d.mpc["tau_bar"]
+        assert np.all(np.abs(res.controls) <= np.array([tau1, tau2]) + 1e-6)
+    else:
+        assert res.u0 == (0.0, 0.0)
+
+
+def test_paper_variant_has_no_mpc_and_counts_the_empty_terminal_set(designs, scenario, ref0):
+    law = ControlLaw(designs["paper"])
+    assert law.mpc is None
+    v, w, diag = law.step(0.0, scenario.pose0, ref0, scenario.step_size)
+    assert diag.mpc_failures == 1 and diag.mpc_calls == 1
+    assert diag.mpc_status == MPC_STATUS_CODES["infeasible_empty_terminal_set"]
+    assert diag.mode == FEEDBACK
+    assert math.isfinite(v) and math.isfinite(w)
+
+
+# ----------------------------------------------------------------------------------------------- fallback in the law
+def _failed(N):
+    return MPCResult(u0=(float("nan"), float("nan")), controls=np.full((N, 2), np.nan), states=np.full((N + 1, 3), np.nan),
+                     status="Infeasible_Problem_Detected", success=False, solve_time_s=1e-3, slack=float("inf"))
+
+
+def test_failed_solve_falls_back_to_feedback_and_is_counted(designs, scenario, monkeypatch):
+    d = designs["corrected"]
+    law = ControlLaw(d)
+    calls = []
+
+    def fail(e, ref):
+        calls.append(tuple(e))
+        return _failed(law.mpc.N)
+
+    monkeypatch.setattr(law.mpc, "solve", fail)
+    ref = scenario.reference()
+    plant = UnicyclePlant(scenario.pose0, scenario.d1, scenario.d2)
+    dt = scenario.step_size
+    K = np.array(d.lmi["K"])
+    (vlo, vhi), (wlo, whi) = scenario.v_set, scenario.omega_set
+    for k in range(301):
+        t = k * dt
+        r = ref.sample(t)
+        v, w, diag = law.step(t, plant.pose, (r.x, r.y, r.theta, r.v, r.omega), dt)
+        assert math.isfinite(v) and math.isfinite(w)
+        assert vlo <= v <= vhi and wlo <= w <= whi
+        assert diag.mode == FEEDBACK
+        np.testing.assert_allclose(diag.u0, K @ np.array(diag.e), rtol=1e-12, atol=1e-12)
+        assert all(math.isfinite(x) for x in diag.values())
+        plant.step(t, dt, v, w)
+    # a solve is attempted at every switching instant (e0 is outside E_f): t = 0, 0.05, ..., 0.30
+    assert len(calls) == 7
+    assert diag.mpc_calls == 7 and diag.mpc_failures == 7
+    assert diag.mpc_status == MPC_STATUS_CODES["failed"]
+    assert law.counters["mpc_failures"] == 7
+
+
+def test_one_failure_among_successes(designs, scenario, monkeypatch):
+    """Only the second solve fails: the law uses feedback for that interval and the MPC again afterwards."""
+    d = designs["corrected"]
+    law = ControlLaw(d)
+    real = law.mpc.solve
+    count = {"n": 0}
+
+    def sometimes(e, ref):
+        count["n"] += 1
+        return _failed(law.mpc.N) if count["n"] == 2 else real(e, ref)
+
+    monkeypatch.setattr(law.mpc, "solve", sometimes)
+    ref = scenario.reference()
+    plant = UnicyclePlant(scenario.pose0, scenario.d1, scenario.d2)
+    dt = scenario.step_size
+    modes = []
+    for k in range(200):
+        t = k * dt
+        r = ref.sample(t)
+        v, w, diag = law.step(t, plant.pose, (r.x, r.y, r.theta, r.v, r.omega), dt)
+        assert math.isfinite(v) and math.isfinite(w)
+        assert scenario.v_set[0] <= v <= scenario.v_set[1] and scenario.omega_set[0] <= w <= scenario.omega_set[1]
+        modes.append(diag.mode)
+        plant.step(t, dt, v, w)
+    assert modes[:50] == [MPC] * 50
+    assert modes[50:100] == [FEEDBACK] * 50
+    assert modes[100:] == [MPC] * 100
+    assert diag.mpc_failures == 1 and diag.mpc_calls == 4
+    assert diag.mpc_status == MPC_STATUS_CODES["solved"]
