@@ -127,7 +127,7 @@ def _jsonable(obj):
     return obj
 
 
-@dataclass
+@dataclass(eq=False)
 class Design:
     """The offline design: every number the run-time law uses, with the checks that back them.
 
@@ -265,10 +265,10 @@ def _design_paper(scenario, rb, e0, smin, limits, mpc, published: bool) -> dict:
 
 def _design_corrected(scenario, rb, e0, smin, limits, mpc) -> dict:
     tun = CORRECTED_TUNING
-    lo, hi = -scenario.d1.bounds()[0], -scenario.d2.bounds()[0]
-    if max(lo, hi) > scenario.d_max + 1e-12:
-        raise DesignError(f"the corrected variant assumes |d_i| <= d_max = {scenario.d_max:g}; the scenario's "
-                          f"perturbations reach {-max(lo, hi):g}")
+    for name, profile in (("d1", scenario.d1), ("d2", scenario.d2)):
+        if profile.bounds()[0] < -scenario.d_max - 1e-12:
+            raise DesignError(f"the corrected variant assumes |d_i| <= d_max = {scenario.d_max:g} (correction 3); "
+                              f"perturbations.{name} reaches {profile.bounds()[0]:g}")
     rho2_max = (1.0 - scenario.d_max) * scenario.omega_max
     speed_max = (1.0 - scenario.d_max) * scenario.v_max
     poly = corrected_polytope(rb["v_d_min"], rb["v_d_max"], tun["e1_limit_mpc"], rho2_max)

@@ -227,9 +227,11 @@ class ControlLaw:
     def step(self, t: float, pose, reference, dt: float):
         """Compute (v, omega) at time t from the measured pose and the reference (x_d, y_d, theta_d, v_d, w_d),
         held over [t, t + dt); advance the integrators to t + dt.  Returns (v, omega, Diagnostics)."""
+        if len(pose) != 3:
+            raise LawInputError(f"pose must be (x, y, theta), got {len(pose)} values")
+        if len(reference) != 5:
+            raise LawInputError(f"reference must be (x_d, y_d, theta_d, v_d, omega_d), got {len(reference)} values")
         vals = (t, dt, *pose, *reference)
-        if len(pose) != 3 or len(reference) != 5:
-            raise LawInputError("pose must be (x, y, theta) and reference (x_d, y_d, theta_d, v_d, omega_d)")
         for name, val in zip(("t", "dt", "x", "y", "theta", "x_d", "y_d", "theta_d", "v_d", "omega_d"), vals):
             if not math.isfinite(val):
                 raise LawInputError(f"{name} must be finite, got {val!r}")

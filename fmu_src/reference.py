@@ -10,6 +10,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.optimize import minimize_scalar
 
 
 @dataclass(frozen=True)
@@ -62,30 +63,48 @@ class _Reference:
         )
 
     def speed_and_turn_rate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Vectorised v_d(t) and w_d(t) on an array of times."""
+        """Vectorised v_d(t) and w_d(t) on an array of times (w_d is inf where v_d = 0)."""
         _, _, dx, dy, ddx, ddy = self._derivatives(np.asarray(t, dtype=float), np)
         speed2 = dx * dx + dy * dy
-        return np.sqrt(speed2), (dx * ddy - dy * ddx) / speed2
+        with np.errstate(divide="ignore", invalid="ignore"):
+            w = np.where(speed2 > 0.0, (dx * ddy - dy * ddx) / np.where(speed2 > 0.0, speed2, 1.0), np.inf)
+        return np.sqrt(speed2), w
 
     def positions(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Vectorised x_d(t), y_d(t)."""
         x, y, *_ = self._derivatives(np.asarray(t, dtype=float), np)
         return x, y
 
+    def _extremum(self, t: np.ndarray, values: np.ndarray, signal, maximise: bool) -> tuple[float, float]:
+        """The extremum of ``signal(t)`` over the grid's range: every grid-local extremum is refined between its
+        neighbours (bounded Brent), so an extremum between two grid points is not missed; earliest of ties."""
+        g = -values if maximise else values
+        inner = np.nonzero((g[1:-1] <= g[:-2]) & (g[1:-1] <= g[2:]))[0] + 1
+        best_t, best = float(t[int(np.argmin(g))]), float(np.min(g))
+        for i in inner:
+            res = minimize_scalar(lambda s: -signal(s) if maximise else signal(s), bounds=(t[i - 1], t[i + 1]),
+                                  method="bounded", options={"xatol": 1e-10})
+            if res.fun < best - 1e-12 or (abs(res.fun - best) <= 1e-9 and res.x < best_t):
+                best_t, best = float(res.x), float(res.fun)
+        return best_t, (-best if maximise else best)
+
     def bounds(self, horizon: float, dt: float = 1e-3) -> dict:
-        """v_d min/max and max |w_d| over [0, horizon] on a grid of step dt, with where they occur."""
+        """v_d min/max and max |w_d| over [0, horizon], with where they occur (grid of step dt, refined)."""
         t = np.arange(0.0, horizon + 0.5 * dt, dt)
         v, w = self.speed_and_turn_rate(t)
-        iw = int(np.argmax(np.abs(w) >= np.abs(w).max() - 1e-9))  # first time the maximum is reached
+        speed = lambda s: float(self.speed_and_turn_rate(np.array([s]))[0][0])  # noqa: E731
+        turn = lambda s: float(abs(self.speed_and_turn_rate(np.array([s]))[1][0]))  # noqa: E731
+        t_vmin, v_min = self._extremum(t, v, speed, maximise=False)
+        t_vmax, v_max = self._extremum(t, v, speed, maximise=True)
+        if np.all(np.isfinite(w)) and v_min > 0.0:
+            t_wmax, w_max = self._extremum(t, np.abs(w), turn, maximise=True)
+        else:
+            t_wmax, w_max = t_vmin, float("inf")
+        x, y = self.positions(t)
         return {
-            "v_d_min": float(v.min()),
-            "v_d_max": float(v.max()),
-            "omega_d_max": float(abs(w[iw])),
-            "t_v_d_min": float(t[int(np.argmin(v))]),
-            "t_v_d_max": float(t[int(np.argmax(v))]),
-            "t_omega_d_max": float(t[iw]),
-            "x_d_abs_max": float(np.max(np.abs(self.positions(t)[0]))),
-            "y_d_abs_max": float(np.max(np.abs(self.positions(t)[1]))),
+            "v_d_min": v_min, "v_d_max": v_max, "omega_d_max": w_max,
+            "t_v_d_min": t_vmin, "t_v_d_max": t_vmax, "t_omega_d_max": t_wmax,
+            "x_d_abs_max": float(np.max(np.abs(x))), "y_d_abs_max": float(np.max(np.abs(y))),
         }
 
 

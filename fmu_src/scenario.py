@@ -195,8 +195,8 @@ class Scenario:
             raise ScenarioError(f"switching.epsilon: must be > 0, eq. (22), got {epsilon:g}")
 
         bounds = reference.bounds(stop_time, min(step_size, 1e-3))
-        if bounds["v_d_min"] <= 0.0:
-            raise ScenarioError(f"reference: v_d must be > 0 everywhere on [0, stop_time]; it reaches "
+        if bounds["v_d_min"] <= 1e-6 * bounds["v_d_max"]:
+            raise ScenarioError(f"reference: v_d must be > 0 everywhere on [0, stop_time] (above 1e-6 v_d,max); it reaches "
                                 f"{bounds['v_d_min']:g} at t = {bounds['t_v_d_min']:g} s")
         if bounds["v_d_max"] > min(-v_set[0], v_set[1]):
             raise ScenarioError(f"reference: v_d reaches {bounds['v_d_max']:g}, outside actuators.v")

@@ -78,7 +78,13 @@ def _fail(code: int, message: str) -> int:
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
-    warnings.simplefilter("ignore") if getattr(args, "quiet", False) else None
+    with warnings.catch_warnings():
+        if getattr(args, "quiet", False):
+            warnings.simplefilter("ignore")
+        return _dispatch(args)
+
+
+def _dispatch(args) -> int:
     try:
         if args.command == "design":
             return _design(args)
