@@ -1,0 +1,331 @@
+"""The ``unicycle-cosim`` command line with the FMU co-simulation: exit codes, messages and result folders.
+
+Short runs (--stop-time 2).  Most calls go through ``orchestrator.cli.main`` in-process; the exit status and
+stderr a user sees are also checked through the installed entry point in a subprocess.
+"""
+from __future__ import annotations
+
+import json
+import os
+import random
+import shutil
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from fmu_src.fmi.package import STAMP, build_all, ensure_built, is_current
+from fmu_src.scenario import Scenario
+from orchestrator import cli
+
+EXE = Path(sys.executable).parent / "unicycle-cosim"
+NAMES = ("UnicycleReference.fmu", "UnicycleController.fmu", "UnicyclePlant.fmu")
+#: accepted by the validator but violated: start 5 cm inside a 1.05 m workspace, heading away from the reference
+TIGHT = {"name": "tight", "workspace": {"x": [-1.05, 1.05], "y": [-1.05, 1.05]},
+         "initial": {"pose": [1.0, 1.0, -1.5]}}
+
+
+# ----------------------------------------------------------------------------------------------- helpers
+def _toml_value(v) -> str:
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    return json.dumps(v)  # strings, numbers, booleans and lists of numbers are valid TOML as JSON
+
+
+def to_toml(data: dict) -> str:
+    """A scenario dict (``Scenario.to_dict`` layout) as TOML text."""
+    top = [f"{k} = {_toml_value(v)}" for k, v in data.items() if not isinstance(v, dict)]
+    tables = [f"[{k}]\n" + "\n".join(f"{kk} = {_toml_value(vv)}" for kk, vv in v.items())
+              for k, v in data.items() if isinstance(v, dict) and k != "reference"]
+    ref = "[reference]\n" + "\n".join(f"{k} = {_toml_value(v)}" for k, v in data["reference"].items())
+    return "\n".join(top) + "\n\n" + "\n\n".join(tables + [ref]) + "\n"
+
+
+def main(capsys, *argv):
+    """Run the CLI in-process; return (exit status, stdout, stderr)."""
+    try:
+        code = cli.main([str(a) for a in argv])
+    except SystemExit as exc:  # argparse
+        code = exc.code
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def shell(*argv) -> subprocess.CompletedProcess:
+    return subprocess.run([str(EXE), *map(str, argv)], capture_output=True, text=True, timeout=300)
+
+
+def assert_no_results(out: Path) -> None:
+    """Neither the results folder nor a partial one exists."""
+    assert not out.exists(), sorted(p.name for p in out.iterdir())
+    assert not list(out.parent.glob(f".{out.name}.partial-*"))
+
+
+def corrupt_bytes() -> bytes:
+    return random.Random(99).randbytes(4096)
+
+
+# ----------------------------------------------------------------------------------------------- fixtures
+@pytest.fixture(scope="module")
+def paper() -> Scenario:
+    return Scenario.preset("paper")
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory, paper) -> Path:
+    """The paper scenario's FMUs, built once."""
+    out = tmp_path_factory.mktemp("fmus")
+    build_all(paper, "corrected", out)
+    return out
+
+
+@pytest.fixture(scope="module")
+def tight(tmp_path_factory, paper) -> Path:
+    """The tight scenario as a TOML file (its FMUs are built on first use by ``run``)."""
+    path = tmp_path_factory.mktemp("scenario") / "tight.toml"
+    path.write_text(to_toml(paper.replace(**TIGHT).to_dict()))
+    return path
+
+
+@pytest.fixture(scope="module")
+def tight_fmus(tmp_path_factory, tight) -> Path:
+    out = tmp_path_factory.mktemp("fmus_tight")
+    build_all(Scenario.from_toml(tight), "corrected", out)
+    return out
+
+
+@pytest.fixture
+def corrupt_dir(built, paper, tmp_path) -> Path:
+    """A current build-stamp.json and real reference and controller FMUs, but a corrupt UnicyclePlant.fmu."""
+    d = tmp_path / "corrupt-fmus"
+    d.mkdir()
+    ensure_built(paper, "corrected", built)  # refresh the stamp if the sources changed meanwhile
+    for name in (STAMP, *NAMES[:2]):
+        shutil.copy2(built / name, d / name)
+    (d / "UnicyclePlant.fmu").write_bytes(corrupt_bytes())
+    assert is_current(paper, "corrected", d)
+    return d
+
+
+def test_to_toml_round_trip(tight):
+    assert Scenario.from_toml(tight).to_dict() == Scenario.preset("paper").replace(**TIGHT).to_dict()
+
+
+# ----------------------------------------------------------------------------------------------- run
+def test_run_ok(capsys, built, tmp_path):
+    out = tmp_path / "res"
+    code, stdout, err = main(capsys, "run", "--stop-time", 2, "--fmu-dir", built, "--out", out)
+    assert code == 0, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["engine"] == "fmpy" and summary["master"] == "gauss-seidel" and summary["samples"] == 2001
+    assert summary["constraints"]["satisfied"] is True
+    assert "constraint violated" not in err
+    assert "engine fmpy (gauss-seidel)" in stdout and f"results in {out}/" in stdout
+
+
+def test_run_violation_exits_3(tight, tight_fmus, tmp_path):
+    out = tmp_path / "res"
+    proc = shell("run", "--scenario", tight, "--stop-time", 2, "--fmu-dir", tight_fmus, "--out", out, "--quiet")
+    assert proc.returncode == 3, proc.stderr
+    c = json.loads((out / "summary.json").read_text())["constraints"]
+    assert c["satisfied"] is False
+    assert c["x"]["violations"] > 0 and 0.0 < c["x"]["first_violation_time"] < 2.0 and c["x"]["max_violation"] > 0
+    assert c["x"]["max"] > 1.05
+    lines = proc.stderr.strip().splitlines()
+    assert lines == [f"unicycle-cosim: constraint violated: x ({c['x']['violations']} samples, first at t = "
+                     f"{c['x']['first_violation_time']:.3f} s, by up to {c['x']['max_violation']:.4g})"], lines
+    assert proc.stdout == ""
+    assert {"results.csv", "summary.json", "design.json"} <= {p.name for p in out.iterdir()}
+
+
+def test_allow_violations_exits_0_and_still_reports(capsys, tight, tight_fmus, tmp_path):
+    out = tmp_path / "res"
+    code, stdout, err = main(capsys, "run", "--scenario", tight, "--stop-time", 2, "--fmu-dir", tight_fmus,
+                             "--out", out, "--allow-violations")
+    assert code == 0
+    summary = json.loads((out / "summary.json").read_text())
+    c = summary["constraints"]
+    assert c["satisfied"] is False and c["x"]["violations"] > 0 and c["x"]["first_violation_time"] is not None
+    assert "unicycle-cosim: constraint violated: x (" in err
+    assert "constraints VIOLATED" in stdout
+
+
+def test_tight_scenario_is_violated_in_process_too(capsys, tight, tmp_path):
+    out = tmp_path / "res"
+    code, _, err = main(capsys, "run", "--in-process", "--scenario", tight, "--stop-time", 2, "--out", out,
+                        "--quiet")
+    assert code == 3 and "constraint violated: x (" in err
+
+
+# ----------------------------------------------------------------------------------------------- bad input
+def _bad_scenarios(paper):
+    good = to_toml(paper.to_dict())
+    assert 'd_max = 0.6' in good
+    return {
+        "bad-toml": (good.replace("[ismc]", "[ismc"), "not valid TOML"),
+        "unknown-key": (good.replace("gamma = 0.5", "gamma = 0.5\ncolour = 1"), "ismc: unknown key(s) colour"),
+        "d-max": (good.replace("d_max = 0.6", "d_max = 1.5"), "perturbations.d_max: must satisfy 0 < d_max < 1"),
+    }
+
+
+@pytest.mark.parametrize("case", ["bad-toml", "unknown-key", "d-max"])
+def test_malformed_scenario_exits_2(capsys, paper, built, tmp_path, case):
+    text, expected = _bad_scenarios(paper)[case]
+    path = tmp_path / f"{case}.toml"
+    path.write_text(text)
+    out = tmp_path / "res"
+    code, stdout, err = main(capsys, "run", "--scenario", path, "--stop-time", 2, "--fmu-dir", built, "--out", out)
+    assert code == 2
+    assert err.startswith("unicycle-cosim: error: bad scenario: ") and expected in err, err
+    if case == "bad-toml":
+        assert str(path) in err
+    assert len(err.strip().splitlines()) == 1
+    assert_no_results(out)
+
+
+def test_malformed_scenario_exits_2_from_the_shell(paper, built, tmp_path):
+    path = tmp_path / "d-max.toml"
+    path.write_text(_bad_scenarios(paper)["d-max"][0])
+    proc = shell("run", "--scenario", path, "--stop-time", 2, "--fmu-dir", built, "--out", tmp_path / "res")
+    assert proc.returncode == 2
+    assert "perturbations.d_max" in proc.stderr
+
+
+@pytest.mark.parametrize("args, expected", [
+    (("--step", -1), "need 0 < step <= stop_time"),
+    (("--stop-time", 0), "need 0 < step <= stop_time"),
+    (("--step", 5), "need 0 < step <= stop_time"),
+    (("--master", "newton"), "invalid choice"),
+    (("--variant", "nope"), "invalid choice"),
+    (("--stop-time", "soon"), "invalid float value"),
+    (("--scenario", "no-such-preset"), "unknown scenario preset 'no-such-preset'"),
+])
+def test_bad_arguments_exit_2(capsys, built, tmp_path, args, expected):
+    out = tmp_path / "res"
+    argv = ["run", "--fmu-dir", built, "--out", out, "--quiet", *args]
+    if "--stop-time" not in args:
+        argv += ["--stop-time", 2]
+    code, _, err = main(capsys, *argv)
+    assert code == 2
+    assert expected in err, err
+    assert_no_results(out)
+
+
+# ----------------------------------------------------------------------------------------------- FMU errors
+def test_corrupt_fmu_exits_1_with_one_line(corrupt_dir, tmp_path):
+    out = tmp_path / "res"
+    proc = shell("run", "--stop-time", 2, "--fmu-dir", corrupt_dir, "--out", out, "--quiet")
+    assert proc.returncode == 1
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith("unicycle-cosim: error: FMUError: plant: cannot read "), lines[0]
+    assert str(corrupt_dir / "UnicyclePlant.fmu") in lines[0]
+    assert (corrupt_dir / "UnicyclePlant.fmu").read_bytes() == corrupt_bytes()  # not silently rebuilt
+    assert_no_results(out)
+
+
+def test_corrupt_fmu_exits_1_without_quiet(capsys, corrupt_dir, tmp_path):
+    out = tmp_path / "res"
+    code, stdout, err = main(capsys, "run", "--stop-time", 2, "--fmu-dir", corrupt_dir, "--out", out)
+    assert code == 1
+    errors = [ln for ln in err.splitlines() if ln.startswith("unicycle-cosim: error:")]
+    assert len(errors) == 1 and "FMUError: plant: cannot read" in errors[0]
+    assert stdout == ""
+    assert_no_results(out)
+
+
+def test_missing_fmu_is_rebuilt(capsys, corrupt_dir, tmp_path):
+    """A valid stamp but no UnicyclePlant.fmu: the folder is stale, ``run`` rebuilds it and succeeds."""
+    (corrupt_dir / "UnicyclePlant.fmu").unlink()
+    out = tmp_path / "res"
+    code, _, err = main(capsys, "run", "--stop-time", 2, "--fmu-dir", corrupt_dir, "--out", out, "--quiet")
+    assert code == 0, err
+    assert zipfile.ZipFile(corrupt_dir / "UnicyclePlant.fmu").testzip() is None
+    assert json.loads((out / "summary.json").read_text())["constraints"]["satisfied"] is True
+
+
+def test_unusable_fmu_folder_exits_1(capsys, tmp_path):
+    """--fmu-dir names a regular file: the FMUs can be neither found nor built."""
+    blocker = tmp_path / "not-a-folder"
+    blocker.write_text("")
+    out = tmp_path / "res"
+    code, _, err = main(capsys, "run", "--stop-time", 2, "--fmu-dir", blocker, "--out", out, "--quiet")
+    assert code == 1
+    assert len(err.strip().splitlines()) == 1 and err.startswith("unicycle-cosim: error: ")
+    assert_no_results(out)
+
+
+def test_failure_while_writing_leaves_no_partial_results(capsys, built, tmp_path, monkeypatch):
+    """A failure in the middle of Result.write (plots) removes the partial folder and keeps an older result."""
+    from orchestrator import plots
+
+    def broken(signals, scenario, out_dir, title):
+        (Path(out_dir) / "fig1_trajectory.png").write_bytes(b"half")
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(plots, "plot_all", broken)
+    out = tmp_path / "res"
+    code, _, err = main(capsys, "run", "--stop-time", 2, "--fmu-dir", built, "--out", out, "--quiet")
+    assert code == 1 and "RuntimeError: disk full" in err
+    assert_no_results(out)
+    # an existing results folder survives a failed rewrite untouched
+    out.mkdir()
+    (out / "summary.json").write_text("{}")
+    code, _, _ = main(capsys, "run", "--stop-time", 2, "--fmu-dir", built, "--out", out, "--quiet")
+    assert code == 1
+    assert [p.name for p in out.iterdir()] == ["summary.json"] and (out / "summary.json").read_text() == "{}"
+    assert not list(tmp_path.glob(".res.partial-*"))
+
+
+# ----------------------------------------------------------------------------------------------- check
+def test_check_built_fmus_ok(capsys, built):
+    paths = [built / n for n in NAMES]
+    code, out, err = main(capsys, "check", *paths)
+    assert code == 0, out + err
+    assert out.splitlines() == [f"{p}: OK" for p in paths]
+
+
+def test_check_counts_problems(capsys, built, tmp_path):
+    bad1, bad2 = tmp_path / "a.fmu", tmp_path / "b.fmu"
+    bad1.write_bytes(corrupt_bytes())
+    bad2.write_bytes(corrupt_bytes()[:100])
+    missing = tmp_path / "missing.fmu"
+    code, out, err = main(capsys, "check", bad1)
+    assert code == 1 and f"{bad1}: 1 problem(s)" in out and "not an FMU archive" in out
+    assert err.strip() == "1 problem(s)"
+    code, out, err = main(capsys, "check", built / "UnicyclePlant.fmu", bad1, bad2, missing)
+    assert code == 3, out
+    assert f"{built / 'UnicyclePlant.fmu'}: OK" in out and f"{missing}: 1 problem(s)" in out
+    assert err.strip() == "3 problem(s)"
+
+
+def test_check_from_the_shell(built, tmp_path):
+    bad = tmp_path / "UnicyclePlant.fmu"
+    bad.write_bytes(corrupt_bytes())
+    proc = shell("check", built / "UnicycleController.fmu", bad)
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert f"{built / 'UnicycleController.fmu'}: OK" in proc.stdout
+
+
+# ----------------------------------------------------------------------------------------------- build
+def test_build_writes_three_fmus_and_stamp(capsys, paper, tmp_path):
+    d = tmp_path / "out" / "fmus"
+    code, out, err = main(capsys, "build", "--out-dir", d, "--variant", "paper", "--quiet")
+    assert code == 0, err
+    assert sorted(p.name for p in d.iterdir()) == sorted([*NAMES, STAMP])
+    assert out.splitlines() == [str(d / n) for n in NAMES]
+    for n in NAMES:
+        with zipfile.ZipFile(d / n) as zf:
+            assert zf.testzip() is None and "modelDescription.xml" in zf.namelist()
+    stamp = json.loads((d / STAMP).read_text())
+    assert stamp["variant"] == "paper" and stamp["scenario"] == json.loads(json.dumps(paper.to_dict()))
+    assert is_current(paper, "paper", d) and not is_current(paper, "corrected", d)
+
+
+def test_build_bad_scenario_exits_2(capsys, tmp_path):
+    d = tmp_path / "fmus"
+    code, _, err = main(capsys, "build", "--out-dir", d, "--scenario", tmp_path / "absent.toml", "--quiet")
+    assert code == 2 and "scenario file not found" in err
+    assert not d.exists() or not any(d.iterdir())
