@@ -24,6 +24,8 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import (FMU2Slave, fmi2Boolean, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Integer, fmi2Real, fmi2ValueReference)
 from fmpy import calloc, free
+from fmpy.fmi1 import FMICallException
+from fmpy.logging import addLoggerProxy
 
 from fmu_src.fmi.package import ensure_built
 from fmu_src.law import DIAGNOSTIC_NAMES
@@ -58,6 +60,7 @@ class Slave:
         self._callbacks.logger = self._logger
         self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        addLoggerProxy(ctypes.byref(self._callbacks))  # formats the variadic message before it reaches Python
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzipdir,
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance_name)
         self._instantiated = False
@@ -71,8 +74,11 @@ class Slave:
         try:
             return fn(*args)
         except Exception as exc:
-            log = "; ".join(self.messages[-3:]) or "no log message"
-            raise FMUError(f"{self.name}: {what} failed ({exc}): {log}") from None
+            raise self.error(what, exc) from None
+
+    def error(self, what: str, exc: Exception) -> "FMUError":
+        log = "; ".join(self.messages[-3:]) or "no log message"
+        return FMUError(f"{self.name}: {what} failed ({exc}): {log}")
 
     def start(self, start_time: float = 0.0) -> None:
         self.call("fmi2Instantiate", self.fmu.instantiate, False, self._callbacks, False)
@@ -88,10 +94,10 @@ class Slave:
         return Port(self, [self.vars[n] for n in names], direction)
 
     def step(self, t: float, h: float) -> None:
-        status = self.fmu.fmi2DoStep(self.fmu.component, t, h, 1)
-        if status > 1:
-            raise FMUError(f"{self.name}: fmi2DoStep(t={t:g}, h={h:g}) returned status {status}: "
-                           + ("; ".join(self.messages[-3:]) or "no log message"))
+        try:
+            self.fmu.fmi2DoStep(self.fmu.component, t, h, 1)
+        except FMICallException as exc:
+            raise self.error(f"fmi2DoStep(t={t:g}, h={h:g})", exc) from None
 
     def close(self) -> None:
         if self._instantiated:
@@ -129,17 +135,23 @@ class Port:
         self.component = self.slave.fmu.component
 
     def get(self) -> list:
-        for fn, vr, n, buf, _ in self.groups:
-            fn(self.component, vr, n, buf)
         g = self.groups
+        try:
+            for fn, vr, n, buf, _ in g:
+                fn(self.component, vr, n, buf)
+        except FMICallException as exc:
+            raise self.slave.error("reading outputs", exc) from None
         return [g[gi][3][k] for gi, k in self.order]
 
     def set(self, values) -> None:
         g = self.groups
         for (gi, k), value in zip(self.order, values):
             g[gi][3][k] = value
-        for fn, vr, n, buf, _ in g:
-            fn(self.component, vr, n, buf)
+        try:
+            for fn, vr, n, buf, _ in g:
+                fn(self.component, vr, n, buf)
+        except FMICallException as exc:
+            raise self.slave.error("setting inputs", exc) from None
 
 
 def simulate(scenario, variant: str, stop_time: float, step: float, master: str = "gauss-seidel",
