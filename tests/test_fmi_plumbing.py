@@ -436,3 +436,101 @@ def test_environment_override_variable(dummy_fmu_dir, tmp_path, monkeypatch):
     finally:
         sys.path[:] = before
         sys.modules.pop("unicycle_fmu_boot", None)
+
+
+# ------------------------------------------------- each FMU runs its own code
+PROJECT = TESTS.parent
+
+
+@pytest.fixture(scope="module")
+def plant_and_reference(tmp_path_factory) -> tuple[Path, Path]:
+    """The product plant and reference FMUs with their default parameters (no scenario needed)."""
+    out = tmp_path_factory.mktemp("own_code")
+    return (build.build_fmu(PROJECT / "fmu_src" / "fmi" / "plant.py", out),
+            build.build_fmu(PROJECT / "fmu_src" / "fmi" / "reference.py", out))
+
+
+def run_fresh(code: str, *args: str) -> subprocess.CompletedProcess:
+    """Run ``code`` in a fresh interpreter (nothing of the project imported beforehand)."""
+    return subprocess.run([sys.executable, "-c", code, *map(str, args)], capture_output=True, text=True,
+                          timeout=300, cwd=str(TESTS.parent.parent))
+
+
+def test_fmus_sharing_a_process_import_their_own_bundles(plant_and_reference):
+    """simulate_fmu deletes each extraction folder; a later FMU must not depend on an earlier one's."""
+    code = """if True:
+        import json, sys
+        from fmpy import simulate_fmu
+        plant, ref = sys.argv[1:3]
+        out = [simulate_fmu(p, stop_time=0.01, output_interval=1e-3)[-1].tolist() for p in (plant, ref, plant)]
+        mods = {n: getattr(m, "__file__", None) for n, m in sys.modules.items()
+                if n.split(".")[0] in ("fmu_src", "plant_model")}
+        print(json.dumps({"out": out, "plain": mods}))
+    """
+    proc = run_fresh(code, *plant_and_reference)
+    assert proc.returncode == 0, proc.stderr
+    res = json.loads(proc.stdout.splitlines()[-1])
+    first, ref, again = res["out"]
+    assert first == again and first[1:4] == [1.5, 1.5, 1.5]  # the plant's pose after 10 steps from rest
+    assert ref[1] == pytest.approx(math.cos(0.21 * 0.01))  # x_d = cos(wx t) of the figure-eight
+    assert res["plain"] == {}  # nothing imported under the project's own names
+
+
+def _dummy_variant(tmp_path: Path, name: str, increment: int) -> Path:
+    assert "self.n += 1" in DUMMY.read_text()
+    src = DUMMY.read_text().replace("self.n += 1", f"self.n += {increment}")
+    (tmp_path / name).mkdir()
+    script = tmp_path / name / "dummy_model.py"
+    script.write_text(src)
+    return build.build_fmu(script, tmp_path / name / "out")
+
+
+def test_two_builds_of_one_model_do_not_share_code(tmp_path):
+    """Same model and module names, different code: each FMU runs its own version."""
+    one, two = _dummy_variant(tmp_path, "one", 1), _dummy_variant(tmp_path, "two", 2)
+    assert read_model_description(str(one)).guid != read_model_description(str(two)).guid
+    code = """if True:
+        import sys
+        from fmpy import simulate_fmu
+        one, two = sys.argv[1:3]
+        print([int(simulate_fmu(p, stop_time=0.01, output_interval=1e-3, output=["n"])["n"][-1])
+               for p in (one, two, one, two)])
+    """
+    proc = run_fresh(code, one, two)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split("\n")[-2] == "[10, 20, 10, 20]"
+
+
+def test_python_host_with_the_project_is_left_intact(plant_and_reference, dummy_fmu_dir):
+    """A host that imported fmu_src keeps its modules, sys.path and builtins; lazy imports stay its own."""
+    code = """if True:
+        import builtins, json, sys
+        from pathlib import Path
+        import fmu_src.fmi.slave as host_slave
+        import plant_model
+        sys.path.insert(0, sys.argv[4])
+        from test_fmi_plumbing import Instance
+        sys.path.pop(0)
+        before = {n: m for n, m in sys.modules.items() if n.split(".")[0] in ("fmu_src", "plant_model")}
+        assert "fmu_src.law" not in before
+        path, imp = list(sys.path), builtins.__import__
+        from fmpy import simulate_fmu
+        plant, ref, dummy = sys.argv[1:4]
+        for p in (plant, ref):
+            simulate_fmu(p, stop_time=0.01, step_size=1e-3)
+        Instance(Path(dummy)).init(u=1.0).run(5)
+        assert all(sys.modules[n] is m for n, m in before.items()), "host module replaced"
+        new = sorted(n for n in sys.modules if n.split(".")[0] in ("fmu_src", "plant_model") and n not in before)
+        assert sys.path == path, (path, sys.path)
+        assert builtins.__import__ is imp
+        import fmu_src.law  # first imported now: must be the host's
+        from fmu_src.fmi.slave import BaseSlave
+        assert BaseSlave is host_slave.BaseSlave
+        print(json.dumps({"new": new, "law": fmu_src.law.__file__, "plant": plant_model.__file__}))
+    """
+    proc = run_fresh(code, *plant_and_reference, dummy_fmu_dir, TESTS)
+    assert proc.returncode == 0, proc.stderr
+    res = json.loads(proc.stdout.splitlines()[-1])
+    assert res["new"] == []
+    assert Path(res["law"]) == PROJECT / "fmu_src" / "law.py"
+    assert Path(res["plant"]) == PROJECT / "plant_model" / "__init__.py"
