@@ -534,3 +534,13 @@ def test_python_host_with_the_project_is_left_intact(plant_and_reference, dummy_
     assert res["new"] == []
     assert Path(res["law"]) == PROJECT / "fmu_src" / "law.py"
     assert Path(res["plant"]) == PROJECT / "plant_model" / "__init__.py"
+
+
+def test_build_after_running_an_fmu_of_the_same_model(dummy_fmu_dir, tmp_path):
+    """A process that ran DummyModel's FMU builds a changed DummyModel from the new source."""
+    fmpy_trajectory(dummy_fmu_dir, 3)
+    script = tmp_path / "dummy_model.py"
+    script.write_text(DUMMY.read_text().replace('"Set point"', '"Changed set point"'))
+    md = read_model_description(str(build.build_fmu(script, tmp_path / "out")))
+    assert next(v.description for v in md.modelVariables if v.name == "u") == "Changed set point"
+    assert fmpy_trajectory(dummy_fmu_dir, 3).shape == (3, 4)  # the running FMU's module is back in place

@@ -226,6 +226,9 @@ def _run_pythonfmu(staging: Path, entry: Path, project_files, out: Path) -> Path
     from pythonfmu.builder import FmuBuilder
 
     saved_path = list(sys.path)
+    # An FMU of the same model run in this process left its entry module in sys.modules; pythonfmu's
+    # builder imports the entry by name and would describe that (other) class.  Set it aside meanwhile.
+    shadowed = {name: sys.modules.pop(name) for name in (entry.stem, BOOT_MODULE) if name in sys.modules}
     saved_modules = set(sys.modules)
     try:
         return FmuBuilder.build_FMU(entry, dest=out, project_files=project_files,
@@ -238,6 +241,7 @@ def _run_pythonfmu(staging: Path, entry: Path, project_files, out: Path) -> Path
                 del sys.modules[name]
         for name in (entry.stem, BOOT_MODULE):
             sys.modules.pop(name, None)
+        sys.modules.update(shadowed)
 
 
 def build_fmu(
