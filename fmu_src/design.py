@@ -204,7 +204,7 @@ def design(scenario: Scenario, variant: str = DEFAULT_VARIANT) -> Design:
     d = Design(variant=variant, scenario=scenario.to_dict(), reference_bounds=rb, e0=e0.tolist(),
                limits=limits, **out)
     d.design_time_s = time.perf_counter() - t0
-    if not d.ismc["lemma1_holds"]:
+    if not d.ismc["lemma1_holds"] and variant != "corrected":  # corrected does not use the gain (14)
         warnings.warn(f"[{variant}] Lemma 1 does not hold: {d.ismc['lemma1_reason']}", stacklevel=2)
     if d.lmi.get("E_f_empty"):
         warnings.warn(f"[{variant}] beta = {d.lmi['beta']:.4g} <= 0: the switching set E_f of (22) is empty",

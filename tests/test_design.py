@@ -282,13 +282,23 @@ def test_from_dict_rejects_incomplete_or_unknown(docs):
         Design.from_dict(dict(docs["corrected"], variant="nonsense"))
 
 
-@pytest.mark.parametrize("variant", VARIANTS)
+@pytest.mark.parametrize("variant", ["paper", "paper-published"])
 def test_warns_when_lemma1_fails(scenario, variant):
     with pytest.warns(UserWarning) as record:
         d = design(scenario, variant)
     assert d.ismc["lemma1_holds"] is False
     messages = [str(w.message) for w in record]
     assert any("Lemma 1 does not hold" in m and d.ismc["lemma1_reason"] in m for m in messages), messages
+
+
+def test_corrected_reports_lemma1_without_warning(scenario):
+    """The corrected variant does not use the gain (14): Lemma 1's verdict is reported, not warned about."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        d = design(scenario, "corrected")
+    assert d.ismc["lemma1_holds"] is False and d.ismc["lemma1_reason"]
 
 
 def test_paper_warns_that_E_f_is_empty(scenario):
