@@ -544,3 +544,15 @@ def test_build_after_running_an_fmu_of_the_same_model(dummy_fmu_dir, tmp_path):
     md = read_model_description(str(build.build_fmu(script, tmp_path / "out")))
     assert next(v.description for v in md.modelVariables if v.name == "u") == "Changed set point"
     assert fmpy_trajectory(dummy_fmu_dir, 3).shape == (3, 4)  # the running FMU's module is back in place
+
+
+def test_status_after_reset_and_after_an_error(dummy_fmu_dir):
+    """Each status is returned once, by the call that caused it, also for the instance made by fmi2Reset."""
+    a = Instance(dummy_fmu_dir).init(u=1.0)
+    for _ in range(2):
+        assert a.set_raw(U, math.nan) == 3
+        assert a.set_raw(U, 0.5) == 0  # the error was reported, not kept pending
+        assert a.fmu.dll.fmi2Reset(a.c) == 0
+        a.init(u=1.0)
+        assert a.step_raw(0.0, DT) == 0
+    a.free()

@@ -88,8 +88,7 @@ class UnicycleController(BaseSlave):
         v, omega, diag = self.law.step(t, (self.x, self.y, self.theta),
                                        (self.x_d, self.y_d, self.theta_d, self.v_d, self.omega_d), dt)
         self.v, self.omega = v, omega
-        for name, value in zip(DIAGNOSTIC_NAMES, diag.values()):
-            setattr(self, name, value)
+        self.__dict__.update(zip(DIAGNOSTIC_NAMES, diag.values()))  # the diagnostic names are the attributes
 
     def internal_state(self):
         return self.law.internal_state()

@@ -23,10 +23,15 @@ beside it as ``<id>_pythonfmu.so``.  The shim
    destructor plus the same function registered as ELF destructor), a
    use-after-free that aborts the host with "free(): corrupted unsorted
    chunks"; each instance keeps its own reference;
-4. after every call, reads the pending status of the Python instance
-   through the hidden Integer value reference ``STATUS_VR`` and returns the
-   worse of that and the wrapper's status (pythonfmu itself can only
-   return OK, Discard or Fatal);
+4. after every call returns the worse of the wrapper's status and the
+   pending status of the Python instance (pythonfmu itself can only return
+   OK, Discard or Fatal).  Right after instantiation (and reset) it hands
+   the instance the address of a per-instance C ``int`` through the hidden
+   String value reference ``STATUS_CELL_VR``; the instance keeps its
+   pending status there, so the shim reads it without another call into
+   Python.  The (de)serialisation calls, whose Python hooks are static, and
+   an instance that did not take the cell are asked through the hidden
+   Integer value reference ``STATUS_VR`` instead (one more call);
 5. before ``fmi2FreeInstance``/``fmi2Reset`` writes ``CONTROL_VR`` so the
    Python instance drops its run-time objects (casadi Functions) first;
 6. wraps the host's logger: pythonfmu passes Python's text as the printf
@@ -44,7 +49,7 @@ import sysconfig
 import tempfile
 from pathlib import Path
 
-from .slave import CONTROL_RELEASE, CONTROL_VR, STATUS_VR
+from .slave import CONTROL_RELEASE, CONTROL_VR, STATUS_CELL_VR, STATUS_VR
 
 __all__ = ["SHIM_SOURCE", "compile_shim", "c_string"]
 
@@ -54,6 +59,7 @@ SHIM_SOURCE = r"""
 #include <Python.h>
 #include <dlfcn.h>
 #include <pthread.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -100,9 +106,6 @@ typedef struct {
     X(fmi2Status, fmi2GetFMUstate, (C, fmi2FMUstate *s), (c, s)) \
     X(fmi2Status, fmi2SetFMUstate, (C, fmi2FMUstate s), (c, s)) \
     X(fmi2Status, fmi2FreeFMUstate, (C, fmi2FMUstate *s), (c, s)) \
-    X(fmi2Status, fmi2SerializedFMUstateSize, (C, fmi2FMUstate s, size_t *n), (c, s, n)) \
-    X(fmi2Status, fmi2SerializeFMUstate, (C, fmi2FMUstate s, fmi2Byte b[], size_t n), (c, s, b, n)) \
-    X(fmi2Status, fmi2DeSerializeFMUstate, (C, const fmi2Byte b[], size_t n, fmi2FMUstate *s), (c, b, n, s)) \
     X(fmi2Status, fmi2GetDirectionalDerivative, (C, const fmi2ValueReference u[], size_t nu, \
       const fmi2ValueReference z[], size_t nz, const fmi2Real dz[], fmi2Real dv[]), (c, u, nu, z, nz, dz, dv)) \
     X(fmi2Status, fmi2SetRealInputDerivatives, (C, VR, const fmi2Integer o[], const fmi2Real v[]), (c, vr, nvr, o, v)) \
@@ -114,20 +117,26 @@ typedef struct {
     X(fmi2Status, fmi2GetIntegerStatus, (C, const fmi2StatusKind k, fmi2Integer *v), (c, k, v)) \
     X(fmi2Status, fmi2GetBooleanStatus, (C, const fmi2StatusKind k, fmi2Boolean *v), (c, k, v)) \
     X(fmi2Status, fmi2GetStringStatus, (C, const fmi2StatusKind k, fmi2String *v), (c, k, v))
+/* Calls whose Python hooks are static (no instance at hand): their status is always queried. */
+#define API_STATIC(X) \
+    X(fmi2Status, fmi2SerializedFMUstateSize, (C, fmi2FMUstate s, size_t *n), (c, s, n)) \
+    X(fmi2Status, fmi2SerializeFMUstate, (C, fmi2FMUstate s, fmi2Byte b[], size_t n), (c, s, b, n)) \
+    X(fmi2Status, fmi2DeSerializeFMUstate, (C, const fmi2Byte b[], size_t n, fmi2FMUstate *s), (c, b, n, s))
+#define API_ALL(X) API(X) API_STATIC(X)
 
 typedef fmi2Component (*fmi2Instantiate_t)(fmi2String, fmi2Type, fmi2String, fmi2String,
                                            const fmi2CallbackFunctions *, fmi2Boolean, fmi2Boolean);
 typedef void (*fmi2FreeInstance_t)(fmi2Component);
 typedef fmi2Status (*fmi2Reset_t)(fmi2Component);
 #define DECLARE_T(ret, name, params, args) typedef ret(*name##_t) params;
-API(DECLARE_T)
+API_ALL(DECLARE_T)
 
 static struct {
     fmi2Instantiate_t fmi2Instantiate;
     fmi2FreeInstance_t fmi2FreeInstance;
     fmi2Reset_t fmi2Reset;
 #define DECLARE_MEMBER(ret, name, params, args) name##_t name;
-    API(DECLARE_MEMBER)
+    API_ALL(DECLARE_MEMBER)
 } inner;
 
 static void (*inner_drop_global_state)(void);
@@ -202,7 +211,7 @@ static int load_inner(void) {
     inner.fmi2FreeInstance = (fmi2FreeInstance_t)must_sym(lib, "fmi2FreeInstance");
     inner.fmi2Reset = (fmi2Reset_t)must_sym(lib, "fmi2Reset");
 #define LOAD_MEMBER(ret, name, params, args) inner.name = (name##_t)must_sym(lib, #name);
-    API(LOAD_MEMBER)
+    API_ALL(LOAD_MEMBER)
     inner_drop_global_state = (void (*)(void))dlsym(lib, "finalizePythonInterpreter");
     if (!load_error[0]) load_state = 1;
 out:
@@ -210,7 +219,7 @@ out:
     return load_state > 0 ? 0 : -1;
 }
 
-/* Worse of the wrapper's status and the Python instance's pending status. */
+/* Worse of the wrapper's status and the Python instance's pending status, asked by a call. */
 static fmi2Status merge(fmi2Component c, fmi2Status st) {
     const fmi2ValueReference vr = SHIM_STATUS_VR;
     fmi2Integer pending = 0;
@@ -240,10 +249,34 @@ typedef struct shim_env {
     fmi2CallbackFunctions mine;
     fmi2Component component;
     int debug;
+    volatile int pending; /* status cell written by the Python instance (fast != 0) */
+    int fast;
     struct shim_env *next;
 } shim_env;
 static shim_env *envs = NULL;
 static pthread_mutex_t envs_lock = PTHREAD_MUTEX_INITIALIZER;
+
+/* Offer the instance the status cell; it answers by writing 0 into it. */
+static void attach_cell(shim_env *env) {
+    const fmi2ValueReference vr = SHIM_STATUS_CELL_VR;
+    char text[32];
+    fmi2String value = text;
+    env->fast = 0;
+    env->pending = -1;
+    snprintf(text, sizeof text, "%llu", (unsigned long long)(uintptr_t)&env->pending);
+    if (inner.fmi2SetString(env->component, &vr, 1, &value) <= fmi2Warning && env->pending == 0) env->fast = 1;
+    else env->pending = 0;
+}
+
+/* merge() without a call into Python when the instance keeps its status in the cell. */
+static fmi2Status merge_env(shim_env *env, fmi2Component c, fmi2Status st) {
+    int pending;
+    if (env == NULL || !env->fast) return merge(c, st);
+    pending = env->pending;
+    env->pending = 0;
+    if (st == fmi2Fatal) return st;
+    return pending > (int)st ? (fmi2Status)pending : st;
+}
 
 static void shim_logger(fmi2ComponentEnvironment e, fmi2String name, fmi2Status st, fmi2String cat,
                         fmi2String msg, ...) {
@@ -299,6 +332,7 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
     pthread_mutex_unlock(&instantiate_lock);
     if (!c) { free(env); return NULL; }
     env->component = c;
+    attach_cell(env);
     pthread_mutex_lock(&envs_lock);
     env->next = envs;
     envs = env;
@@ -316,9 +350,14 @@ EXPORT void fmi2FreeInstance(fmi2Component c) {
 }
 
 EXPORT fmi2Status fmi2Reset(fmi2Component c) {
+    shim_env *env;
+    fmi2Status st;
     if (c == NULL || load_state <= 0) return fmi2Error;
+    env = find_env(c, 0);
     release(c);
-    return merge(c, inner.fmi2Reset(c));
+    st = merge(c, inner.fmi2Reset(c)); /* a new Python instance: ask it, then offer it the cell */
+    if (env) attach_cell(env);
+    return st;
 }
 
 EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cat[]) {
@@ -331,10 +370,20 @@ EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
 
 #define DEFINE_EXPORT(ret, name, params, args) \
     EXPORT ret name params { \
+        shim_env *env; \
+        fmi2Status st; \
+        if (c == NULL || load_state <= 0) return fmi2Error; \
+        env = find_env(c, 0); \
+        st = inner.name args; \
+        return merge_env(env, c, st); \
+    }
+API(DEFINE_EXPORT)
+#define DEFINE_EXPORT_STATIC(ret, name, params, args) \
+    EXPORT ret name params { \
         if (c == NULL || load_state <= 0) return fmi2Error; \
         return merge(c, inner.name args); \
     }
-API(DEFINE_EXPORT)
+API_STATIC(DEFINE_EXPORT_STATIC)
 """
 
 
@@ -392,6 +441,7 @@ def compile_shim(out: Path, *, inner_name: str, guid: str, libpython: str, pytho
         f"#define SHIM_STATUS_VR {STATUS_VR}u",
         f"#define SHIM_CONTROL_VR {CONTROL_VR}u",
         f"#define SHIM_CONTROL_RELEASE {CONTROL_RELEASE}",
+        f"#define SHIM_STATUS_CELL_VR {STATUS_CELL_VR}u",
         "",
     ])
     with tempfile.TemporaryDirectory(prefix="fmu_shim_") as tmp:

@@ -26,7 +26,9 @@ state save/restore/serialisation and FMI error reporting::
             self.acc = state["acc"]
 
 Variable values live in instance attributes named after the variable (dots
-replaced by underscores).  Hooks:
+replaced by underscores).  fmi2Get*/fmi2SetReal/fmi2DoStep take fast paths
+over per-value-reference tables built at construction and fall back to the
+general code (which reports every error) for anything unusual.  Hooks:
 
 ``setup()``
     Build the run-time objects from the parameters (exitInitializationMode).
@@ -53,9 +55,11 @@ FMI standard asks for an invalid input.  Therefore no method of this class
 lets an exception escape: every problem is logged (``self.log``, delivered
 to the host's logger callback by the wrapper after the call) and recorded
 as a *pending status*.  The C shim that build.py puts in front of the
-pythonfmu binary reads it through the hidden value reference
-:data:`STATUS_VR` after every call and returns it to the host, so that e.g.
-``fmi2SetReal`` with NaN returns ``fmi2Error``.  After an error the instance
+pythonfmu binary reads it after every call and returns it to the host, so
+that e.g. ``fmi2SetReal`` with NaN returns ``fmi2Error``: the shim hands
+each instance a C ``int`` (hidden String :data:`STATUS_CELL_VR`) in which
+the pending status is kept, and otherwise asks through the hidden Integer
+:data:`STATUS_VR`.  After an error the instance
 refuses ``fmi2DoStep`` until ``fmi2SetFMUstate`` or ``fmi2Reset``.  Run in
 a pythonfmu binary without the shim, the same model still never crashes:
 errors then surface as ``fmi2Discard`` from the next ``fmi2DoStep``.
@@ -67,6 +71,7 @@ import gc
 import io
 import json
 import math
+import operator
 import pickle
 import sys
 import threading
@@ -84,6 +89,7 @@ __all__ = [
     "STATUS_VR",
     "CONTROL_VR",
     "CONTROL_RELEASE",
+    "STATUS_CELL_VR",
     "PARAMETERS_FILE",
     "STATE_FORMAT",
 ]
@@ -94,11 +100,18 @@ STATUS_VR = 2147483000
 #: Hidden Integer value reference: writing CONTROL_RELEASE drops run-time objects.
 CONTROL_VR = 2147483001
 CONTROL_RELEASE = 1
+#: Hidden String value reference: the shim passes the address of its per-instance status cell (a C ``int``,
+#: decimal text); the instance then keeps its pending status there, and the shim reads it without a call.
+STATUS_CELL_VR = 2147483002
 #: Resource file with start values that override the table (written by build_fmu).
 PARAMETERS_FILE = "fmu_parameters.json"
 #: Version tag of the FMU-state dictionary.
 STATE_FORMAT = 1
 
+_ATTR_NAMES: Dict[str, str] = {}
+_INF = math.inf
+_isfinite = math.isfinite
+_COMPUTED = ("output", "local", "calculatedParameter")
 _CAUSALITIES = {"parameter", "calculatedParameter", "input", "output", "local"}
 _VARIABILITIES = {"constant", "fixed", "tunable", "discrete", "continuous"}
 _TYPES = {"Real": (Real, float), "Integer": (Integer, int), "Boolean": (Boolean, bool), "String": (String, str)}
@@ -150,8 +163,13 @@ class Var(NamedTuple):
 
     @property
     def attr(self) -> str:
-        """Python attribute name that holds the value."""
-        return self.name.replace(".", "_").replace("[", "_").replace("]", "").replace(",", "_")
+        """Python attribute name that holds the value (cached per name)."""
+        try:
+            return _ATTR_NAMES[self.name]
+        except KeyError:
+            attr = _ATTR_NAMES[self.name] = (
+                self.name.replace(".", "_").replace("[", "_").replace("]", "").replace(",", "_"))
+            return attr
 
     def effective_initial(self) -> Optional[str]:
         """``initial`` attribute as the FMI 2.0 default table defines it."""
@@ -235,6 +253,17 @@ def _finite(value: Any) -> bool:
         return False
 
 
+def _tuple_getter(keys: Sequence[str]):
+    """``f(mapping) -> tuple`` of the values of ``keys`` (a C-level itemgetter for two or more keys)."""
+    keys = tuple(keys)
+    if len(keys) >= 2:
+        return operator.itemgetter(*keys)
+    if len(keys) == 1:
+        key = keys[0]
+        return lambda d: (d[key],)
+    return lambda d: ()
+
+
 class _StateUnpickler(pickle.Unpickler):
     """Unpickler that only accepts plain data and numpy arrays."""
 
@@ -282,6 +311,7 @@ class BaseSlave(Fmi2Slave):
         self._table: Dict[str, Var] = {}
         self._by_vr: Dict[int, Var] = {}
         self._pending = Fmi2Status.ok
+        self._status_cell = None  # ctypes.c_int of the shim, once attached (then it holds the pending status)
         self._phase = "instantiated"  # -> initialization -> step (-> error)
         self._time: Optional[float] = None
         self._start_time = 0.0
@@ -295,6 +325,25 @@ class BaseSlave(Fmi2Slave):
             value = _DEFAULTS[var.type] if start is None else _TYPES[var.type][1](start)
             setattr(self, var.attr, value)
             self._register(var)
+        self._precompute()
+
+    def _precompute(self) -> None:
+        """Per-value-reference tables for the hot paths (get/set/doStep); the general code handles the rest.
+
+        Only variables held in the instance ``__dict__`` (no class attribute or property of that name) are on
+        the fast paths, which read and write ``self.__dict__`` directly.
+        """
+        cls = type(self)
+        plain = {vr: var for vr, var in self._by_vr.items() if not hasattr(cls, var.attr)}
+        self._get_attrs = {kind: {vr: var.attr for vr, var in plain.items() if var.type == kind} for kind in _TYPES}
+        #: Real inputs that may be set in every phase: vr -> (attr, min, max)
+        self._real_inputs = {vr: (var.attr, var.min, var.max) for vr, var in plain.items()
+                             if var.type == "Real" and var.causality == "input"}
+        computed = [var.attr for var in self.VARIABLES if var.causality in _COMPUTED]
+        reals = [var.attr for var in self.VARIABLES if var.causality in _COMPUTED and var.type == "Real"]
+        self._computed_attrs = tuple(computed)
+        self._snapshot = _tuple_getter(computed) if all(not hasattr(cls, a) for a in computed) else None
+        self._real_outputs = _tuple_getter(reals) if all(not hasattr(cls, a) for a in reals) else None
 
     # ------------------------------------------------------------------ setup
     def _read_parameter_file(self) -> Dict[str, Any]:
@@ -351,8 +400,12 @@ class BaseSlave(Fmi2Slave):
     def report(self, status: Fmi2Status, message: str) -> None:
         """Log ``message`` to the host and raise the pending status to ``status``."""
         self.log(message, status)
-        if status > self._pending:
-            self._pending = Fmi2Status(status)
+        cell = self._status_cell
+        if cell is None:
+            if status > self._pending:
+                self._pending = Fmi2Status(status)
+        elif status > cell.value:
+            cell.value = int(status)
         if status >= Fmi2Status.error:
             self._phase = "error"
 
@@ -421,55 +474,93 @@ class BaseSlave(Fmi2Slave):
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         try:
-            if self._phase == "error":
-                self.report(Fmi2Status.error,
-                            "fmi2DoStep: instance is in error state; call fmi2SetFMUstate or fmi2Reset")
+            t_end = self._time
+            if not (self._phase == "step" and type(current_time) is float and type(step_size) is float
+                    and 0.0 < step_size < _INF and abs(current_time - t_end)
+                    <= min(self.TIME_TOLERANCE * max(1.0, abs(t_end)), 1e-3 * step_size)):
+                self._refuse_step(current_time, step_size)  # reports why, or (other number types) steps
                 return True
-            if self._phase != "step":
-                self.report(Fmi2Status.error,
-                            f"fmi2DoStep: not allowed in phase {self._phase!r} "
-                            "(only between fmi2ExitInitializationMode and fmi2Terminate)")
+            d = self.__dict__
+            saved = self._snapshot(d) if self._snapshot is not None else self._snapshot_outputs()
+            self.model_step(current_time, step_size)
+            try:
+                finite = _isfinite(sum(self._real_outputs(d)))
+            except Exception:  # noqa: BLE001 - no fast getter or a non-number: the exact check names it
+                finite = False
+            if not finite and self._reject_non_finite(current_time, saved):
                 return True
-            if not _finite(step_size) or step_size <= 0.0:
-                self.report(Fmi2Status.error,
-                            f"fmi2DoStep: communicationStepSize={step_size} must be finite and > 0")
-                return True
-            tol = min(self.TIME_TOLERANCE * max(1.0, abs(self._time)), 1e-3 * step_size)
-            if not _finite(current_time) or abs(current_time - self._time) > tol:
-                self.report(Fmi2Status.error,
-                            f"fmi2DoStep: currentCommunicationPoint={current_time!r} does not continue "
-                            f"the previous step, which ended at {self._time!r}")
-                return True
-            saved = self._snapshot_outputs()
-            self.model_step(float(current_time), float(step_size))
-            bad = self._non_finite_outputs()
-            if bad:
-                self._restore_outputs(saved)
-                self.report(Fmi2Status.error,
-                            f"fmi2DoStep at t={current_time}: model produced non-finite value for "
-                            f"{', '.join(bad)}; outputs kept at their previous values")
-                return True
-            self._time = float(current_time) + float(step_size)
+            self._time = current_time + step_size
         except Exception as exc:  # noqa: BLE001
             self._exception(f"fmi2DoStep at t={current_time}", exc)
+        return True
+
+    def _refuse_step(self, current_time: Any, step_size: Any) -> None:
+        """The general checks of fmi2DoStep, in order; a step that passes them is taken."""
+        if self._phase == "error":
+            self.report(Fmi2Status.error,
+                        "fmi2DoStep: instance is in error state; call fmi2SetFMUstate or fmi2Reset")
+            return
+        if self._phase != "step":
+            self.report(Fmi2Status.error,
+                        f"fmi2DoStep: not allowed in phase {self._phase!r} "
+                        "(only between fmi2ExitInitializationMode and fmi2Terminate)")
+            return
+        if not _finite(step_size) or step_size <= 0.0:
+            self.report(Fmi2Status.error,
+                        f"fmi2DoStep: communicationStepSize={step_size} must be finite and > 0")
+            return
+        tol = min(self.TIME_TOLERANCE * max(1.0, abs(self._time)), 1e-3 * step_size)
+        if not _finite(current_time) or abs(current_time - self._time) > tol:
+            self.report(Fmi2Status.error,
+                        f"fmi2DoStep: currentCommunicationPoint={current_time!r} does not continue "
+                        f"the previous step, which ended at {self._time!r}")
+            return
+        current_time, step_size = float(current_time), float(step_size)
+        saved = self._snapshot_outputs()
+        self.model_step(current_time, step_size)
+        if not self._outputs_finite() and self._reject_non_finite(current_time, saved):
+            return
+        self._time = current_time + step_size
+
+    def _reject_non_finite(self, current_time: float, saved: tuple) -> bool:
+        """If a Real computed variable is not finite: restore ``saved``, report, return True."""
+        bad = self._non_finite_outputs()
+        if not bad:
+            return False
+        self._restore_outputs(saved)
+        self.report(Fmi2Status.error,
+                    f"fmi2DoStep at t={current_time}: model produced non-finite value for "
+                    f"{', '.join(bad)}; outputs kept at their previous values")
         return True
 
     def terminate(self):
         if self._phase != "error":
             self._phase = "terminated"
 
-    def _snapshot_outputs(self) -> Dict[str, Any]:
-        return {v.attr: getattr(self, v.attr) for v in self.VARIABLES
-                if v.causality in ("output", "local", "calculatedParameter")}
+    def _snapshot_outputs(self) -> tuple:
+        """Values of every computed variable (outputs, locals, calculated parameters), in table order."""
+        if self._snapshot is not None:
+            return self._snapshot(self.__dict__)
+        return tuple(getattr(self, a) for a in self._computed_attrs)
 
-    def _restore_outputs(self, saved: Dict[str, Any]) -> None:
-        for attr, value in saved.items():
+    def _restore_outputs(self, saved: tuple) -> None:
+        for attr, value in zip(self._computed_attrs, saved):
             setattr(self, attr, value)
+
+    def _outputs_finite(self) -> bool:
+        """Fast test that every Real computed variable is finite (a sum is finite only if all terms are;
+        an overflowing sum or a non-number only sends the caller to the exact check)."""
+        try:
+            values = (self._real_outputs(self.__dict__) if self._real_outputs is not None else
+                      tuple(getattr(self, v.attr) for v in self.VARIABLES
+                            if v.causality in _COMPUTED and v.type == "Real"))
+            return math.isfinite(sum(values))
+        except Exception:  # noqa: BLE001 - e.g. a None or a str: let the exact check name it
+            return False
 
     def _non_finite_outputs(self) -> List[str]:
         return [v.name for v in self.VARIABLES
-                if v.type == "Real" and v.causality in ("output", "local", "calculatedParameter")
-                and not _finite(getattr(self, v.attr))]
+                if v.type == "Real" and v.causality in _COMPUTED and not _finite(getattr(self, v.attr))]
 
     # ------------------------------------------------------------ release
     def _release(self) -> None:
@@ -482,6 +573,8 @@ class BaseSlave(Fmi2Slave):
             self.__dict__.pop(attr, None)
         self._runtime_attrs = []
         self._set_up = False
+        # The shim frees the cell with the instance; errors from now on only go to the log.
+        self._status_cell = None
         # Break the instance <-> getter-closure cycles so that the instance is
         # freed by reference counting when the wrapper drops it.
         self.vars.clear()
@@ -497,10 +590,7 @@ class BaseSlave(Fmi2Slave):
         out = []
         for vr in vrs:
             if kind == "Integer" and vr == STATUS_VR:
-                for message in _drain_parked():
-                    self.report(Fmi2Status.error, message)
-                out.append(int(self._pending))
-                self._pending = Fmi2Status.ok
+                out.append(self._take_status())
                 continue
             var = self._by_vr.get(vr)
             if var is None or var.type != kind:
@@ -514,14 +604,63 @@ class BaseSlave(Fmi2Slave):
                 out.append(convert(_DEFAULTS[kind]))
         return out
 
+    def _take_status(self) -> int:
+        """The pending status (after reporting parked messages); clears it."""
+        if getattr(_parked, "messages", None):
+            for message in _drain_parked():
+                self.report(Fmi2Status.error, message)
+        cell = self._status_cell
+        if cell is None:
+            status = int(self._pending)
+            self._pending = Fmi2Status.ok
+        else:
+            status, cell.value = cell.value, 0
+        return status
+
+    def _clear_status(self) -> None:
+        if self._status_cell is not None:
+            self._status_cell.value = 0
+        self._pending = Fmi2Status.ok
+
+    def _attach_status_cell(self, text: Any) -> None:
+        """Keep the pending status in the shim's cell at address ``text`` (once, before any status is pending);
+        on any doubt stay with the status query."""
+        if self._status_cell is not None or self._pending != Fmi2Status.ok or self._phase != "instantiated":
+            return
+        try:
+            import ctypes
+
+            address = int(str(text), 10)
+            if address <= 0:
+                return
+            cell = ctypes.c_int.from_address(address)
+            cell.value = 0
+        except Exception:  # noqa: BLE001 - no ctypes or bad text: the status query keeps working
+            return
+        self._status_cell = cell
+
     def get_real(self, vrs):
-        return self._get(vrs, "Real", float)
+        try:
+            d, attrs = self.__dict__, self._get_attrs["Real"]
+            return [float(d[attrs[vr]]) for vr in vrs]
+        except Exception:  # noqa: BLE001 - unknown reference or bad value: the general path reports it
+            return self._get(vrs, "Real", float)
 
     def get_integer(self, vrs):
-        return self._get(vrs, "Integer", int)
+        if len(vrs) == 1 and vrs[0] == STATUS_VR:  # the shim's status query after every call
+            return [self._take_status()]
+        try:
+            d, attrs = self.__dict__, self._get_attrs["Integer"]
+            return [int(d[attrs[vr]]) for vr in vrs]
+        except Exception:  # noqa: BLE001
+            return self._get(vrs, "Integer", int)
 
     def get_boolean(self, vrs):
-        return self._get(vrs, "Boolean", bool)
+        try:
+            d, attrs = self.__dict__, self._get_attrs["Boolean"]
+            return [bool(d[attrs[vr]]) for vr in vrs]
+        except Exception:  # noqa: BLE001
+            return self._get(vrs, "Boolean", bool)
 
     def get_string(self, vrs):
         return self._get(vrs, "String", str)
@@ -570,7 +709,15 @@ class BaseSlave(Fmi2Slave):
         return None
 
     def set_real(self, vrs, values):
-        self._set(vrs, values, "Real")
+        inputs, d = self._real_inputs, self.__dict__
+        for vr, value in zip(vrs, values):
+            spec = inputs.get(vr)
+            if spec is not None and type(value) is float and math.isfinite(value):
+                attr, lo, hi = spec
+                if (lo is None or value >= lo) and (hi is None or value <= hi):
+                    d[attr] = value
+                    continue
+            self._set([vr], [value], "Real")  # everything else, errors included, by the general rules
 
     def set_integer(self, vrs, values):
         self._set(vrs, values, "Integer")
@@ -579,6 +726,9 @@ class BaseSlave(Fmi2Slave):
         self._set(vrs, values, "Boolean")
 
     def set_string(self, vrs, values):
+        if len(vrs) == 1 and vrs[0] == STATUS_CELL_VR:
+            self._attach_status_cell(values[0])
+            return
         self._set(vrs, values, "String")
 
     # --------------------------------------------------------- FMU state
@@ -628,7 +778,7 @@ class BaseSlave(Fmi2Slave):
                 if not self._set_up:
                     self._do_setup()
                 self.restore_internal_state(state["internal"])
-            self._pending = Fmi2Status.ok
+            self._clear_status()
         except Exception as exc:  # noqa: BLE001
             self._exception("fmi2SetFMUstate", exc)
 
