@@ -1,6 +1,7 @@
 """Shared fixtures: the dummy FMU (built once per session) and the C FMI host."""
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import zipfile
@@ -32,11 +33,18 @@ def dummy_fmu_dir(dummy_fmu, tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="session")
 def fmi2_host(tmp_path_factory) -> Path:
-    """``tests/host/fmi2_host.c`` compiled with ``cc`` (see its header for usage)."""
-    cc = shutil.which("cc")
+    """``tests/host/fmi2_host.c`` compiled with ``$CC`` or ``cc`` (see its header for usage).
+
+    A missing compiler fails the tests that need the host: building the FMUs needs one anyway, and a
+    skipped non-Python-host check would hide a defect.
+    """
+    name = os.environ.get("CC") or "cc"
+    cc = shutil.which(name)
     if cc is None:
-        pytest.skip("no C compiler")
+        pytest.fail(f"no C compiler: {name!r} not found (set CC); the C FMI host tests cannot run")
     exe = tmp_path_factory.mktemp("host") / "fmi2_host"
-    subprocess.run([cc, "-O2", "-Wall", "-o", str(exe), str(TESTS / "host" / "fmi2_host.c"), "-ldl"],
-                   check=True, capture_output=True)
+    proc = subprocess.run([cc, "-O2", "-Wall", "-o", str(exe), str(TESTS / "host" / "fmi2_host.c"), "-ldl"],
+                          capture_output=True, text=True)
+    if proc.returncode != 0:
+        pytest.fail(f"compiling tests/host/fmi2_host.c failed:\n{proc.stderr}")
     return exe
