@@ -13,6 +13,11 @@
  *   --dt H           communication step size (default 1e-3)
  *   --set VR=VALUE   set a Real before exitInitializationMode (repeatable)
  *   --get VR,VR,...  Real value references to print after every step
+ *   --get-int VR,... Integer value references printed after the Reals
+ *   --get-bool VR,.. Boolean value references printed after the Integers (0/1)
+ *   --inputs FILE    per-step Real inputs: the first line lists value references,
+ *                    line k + 1 the values set before the k-th doStep (k = 0, 1, ...);
+ *                    after the last line the inputs keep their values
  *   --cycles N       instantiate/initialise/step/free N times and print
  *                    the resident set size after the first and last cycle
  *   --instances K    run K instances side by side (default 1)
@@ -38,6 +43,7 @@ typedef void *fmi2Component;
 typedef void *fmi2ComponentEnvironment;
 typedef unsigned int fmi2ValueReference;
 typedef double fmi2Real;
+typedef int fmi2Integer;
 typedef int fmi2Boolean;
 typedef const char *fmi2String;
 typedef enum { fmi2OK, fmi2Warning, fmi2Discard, fmi2Error, fmi2Fatal, fmi2Pending } fmi2Status;
@@ -61,6 +67,7 @@ typedef fmi2Status (*fSetupExperiment)(fmi2Component, fmi2Boolean, fmi2Real, fmi
 typedef fmi2Status (*fComponentOnly)(fmi2Component);
 typedef fmi2Status (*fSetReal)(fmi2Component, const fmi2ValueReference *, size_t, const fmi2Real *);
 typedef fmi2Status (*fGetReal)(fmi2Component, const fmi2ValueReference *, size_t, fmi2Real *);
+typedef fmi2Status (*fGetInteger)(fmi2Component, const fmi2ValueReference *, size_t, fmi2Integer *);
 typedef fmi2Status (*fDoStep)(fmi2Component, fmi2Real, fmi2Real, fmi2Boolean);
 
 static struct {
@@ -70,13 +77,19 @@ static struct {
     fComponentOnly enterInit, exitInit, terminate;
     fSetReal setReal;
     fGetReal getReal;
+    fGetInteger getInteger, getBoolean;
     fDoStep doStep;
 } api;
 
 #define MAX_VARS 64
-static fmi2ValueReference set_vr[MAX_VARS], get_vr[MAX_VARS];
+static fmi2ValueReference set_vr[MAX_VARS], get_vr[MAX_VARS], int_vr[MAX_VARS], bool_vr[MAX_VARS];
 static double set_val[MAX_VARS];
-static size_t n_set = 0, n_get = 0;
+static size_t n_set = 0, n_get = 0, n_int = 0, n_bool = 0;
+/* --inputs: n_in value references, in_rows rows of values */
+static fmi2ValueReference in_vr[MAX_VARS];
+static double *in_val = NULL;
+static size_t n_in = 0;
+static long in_rows = 0;
 
 static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status,
                    fmi2String category, fmi2String message, ...) {
@@ -160,12 +173,65 @@ static fmi2Component start(const char *name, const char *guid, const char *uri) 
 
 static void print_values(const char *prefix, fmi2Component c) {
     double v[MAX_VARS];
+    fmi2Integer n[MAX_VARS];
     size_t i;
-    if (!n_get) return;
-    check(api.getReal(c, get_vr, n_get, v), "fmi2GetReal");
+    if (!n_get && !n_int && !n_bool) return;
     printf("%s", prefix);
-    for (i = 0; i < n_get; i++) printf(" %.17g", v[i]);
+    if (n_get) {
+        check(api.getReal(c, get_vr, n_get, v), "fmi2GetReal");
+        for (i = 0; i < n_get; i++) printf(" %.17g", v[i]);
+    }
+    if (n_int) {
+        check(api.getInteger(c, int_vr, n_int, n), "fmi2GetInteger");
+        for (i = 0; i < n_int; i++) printf(" %d", n[i]);
+    }
+    if (n_bool) {
+        check(api.getBoolean(c, bool_vr, n_bool, n), "fmi2GetBoolean");
+        for (i = 0; i < n_bool; i++) printf(" %d", n[i] != 0);
+    }
     printf("\n");
+}
+
+static size_t parse_vrs(char *text, fmi2ValueReference *out) {
+    size_t n = 0;
+    char *tok = strtok(text, ",");
+    while (tok && n < MAX_VARS) {
+        out[n++] = (fmi2ValueReference)strtoul(tok, NULL, 10);
+        tok = strtok(NULL, ",");
+    }
+    return n;
+}
+
+/* Read an --inputs file (see the header); exits on a malformed file. */
+static void read_inputs(const char *path) {
+    char *text = read_file(path), *p, *end;
+    long cap = 0;
+    size_t i;
+    if (!text) { fprintf(stderr, "HOST: cannot read %s\n", path); exit(1); }
+    p = text;
+    while (*p && *p != '\n') {
+        unsigned long vr = strtoul(p, &end, 10);
+        if (end == p) break;
+        if (n_in < MAX_VARS) in_vr[n_in++] = (fmi2ValueReference)vr;
+        p = end;
+        while (*p == ' ' || *p == '\t' || *p == '\r') p++;
+    }
+    while (*p) {
+        while (*p == '\n' || *p == '\r' || *p == ' ') p++;
+        if (!*p) break;
+        if (in_rows == cap) {
+            cap = cap ? 2 * cap : 1024;
+            in_val = realloc(in_val, (size_t)cap * n_in * sizeof *in_val);
+            if (!in_val) exit(1);
+        }
+        for (i = 0; i < n_in; i++) {
+            in_val[in_rows * n_in + i] = strtod(p, &end);
+            if (end == p) { fprintf(stderr, "HOST: bad value in %s row %ld\n", path, in_rows + 1); exit(1); }
+            p = end;
+        }
+        in_rows++;
+    }
+    free(text);
 }
 
 int main(int argc, char **argv) {
@@ -191,13 +257,11 @@ int main(int argc, char **argv) {
             if (!eq) return 1;
             set_vr[n_set] = (fmi2ValueReference)strtoul(argv[a], NULL, 10);
             set_val[n_set++] = strtod(eq + 1, NULL);
-        } else if (!strcmp(argv[a], "--get") && a + 1 < argc) {
-            char *tok = strtok(argv[++a], ",");
-            while (tok && n_get < MAX_VARS) {
-                get_vr[n_get++] = (fmi2ValueReference)strtoul(tok, NULL, 10);
-                tok = strtok(NULL, ",");
-            }
-        } else { fprintf(stderr, "unknown option %s\n", argv[a]); return 1; }
+        } else if (!strcmp(argv[a], "--get") && a + 1 < argc) n_get = parse_vrs(argv[++a], get_vr);
+        else if (!strcmp(argv[a], "--get-int") && a + 1 < argc) n_int = parse_vrs(argv[++a], int_vr);
+        else if (!strcmp(argv[a], "--get-bool") && a + 1 < argc) n_bool = parse_vrs(argv[++a], bool_vr);
+        else if (!strcmp(argv[a], "--inputs") && a + 1 < argc) read_inputs(argv[++a]);
+        else { fprintf(stderr, "unknown option %s\n", argv[a]); return 1; }
     }
     if (instances < 1 || instances > 8) return 1;
 
@@ -222,6 +286,8 @@ int main(int argc, char **argv) {
     api.terminate = (fComponentOnly)sym(lib, "fmi2Terminate");
     api.setReal = (fSetReal)sym(lib, "fmi2SetReal");
     api.getReal = (fGetReal)sym(lib, "fmi2GetReal");
+    api.getInteger = (fGetInteger)sym(lib, "fmi2GetInteger");
+    api.getBoolean = (fGetInteger)sym(lib, "fmi2GetBoolean");
     api.doStep = (fDoStep)sym(lib, "fmi2DoStep");
 
     if (cycles > 0) {
@@ -240,8 +306,11 @@ int main(int argc, char **argv) {
             comps[k] = start(name, guid, uri);
         }
         for (i = 0; i < steps; i++) {
-            for (k = 0; k < instances; k++) check(api.doStep(comps[k], i * dt, dt, 1), "fmi2DoStep");
-            if (n_get) {
+            for (k = 0; k < instances; k++) {
+                if (i < in_rows) check(api.setReal(comps[k], in_vr, n_in, in_val + i * n_in), "fmi2SetReal");
+                check(api.doStep(comps[k], i * dt, dt, 1), "fmi2DoStep");
+            }
+            if (n_get || n_int || n_bool) {
                 char prefix[64];
                 snprintf(prefix, sizeof prefix, "T %.17g", (i + 1) * dt);
                 print_values(prefix, comps[0]);
