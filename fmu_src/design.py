@@ -12,22 +12,17 @@ The design runs once (cvxpy is needed here only); the run-time law in ``law.py``
 
 from __future__ import annotations
 
-import json
 import math
 import time
 import warnings
-from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from . import lmi
+from .design_document import DEFAULT_VARIANT, VARIANTS, Design, DesignError
 from .ismc import lemma1
 from .polytope import B, Polytope, corrected_polytope, paper_polytope, sinc_minimum
 from .scenario import Scenario
-
-VARIANTS = ("paper", "paper-published", "corrected")
-DEFAULT_VARIANT = "corrected"
 
 #: Numbers printed in Section V of the paper, used only by ``paper-published``.
 PUBLISHED = {
@@ -83,10 +78,6 @@ CORRECTIONS = [
 ]
 
 
-class DesignError(RuntimeError):
-    """The design cannot be carried out for this scenario and variant."""
-
-
 def tracking_errors(pose, ref_pose, wrap: bool) -> np.ndarray:
     """e = (e1, e2, e3) of eq. (2); with ``wrap`` the heading error is wrapped to (-pi, pi]."""
     x, y, th = pose
@@ -111,73 +102,6 @@ def predictor_matrices(p: Polytope) -> dict:
         "A2c": np.block([[-Abar, Z], [Alow, Z]]),
         "Bc": np.vstack([B, B]),
     }
-
-
-def _jsonable(obj):
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, (np.floating, float)):
-        return float(obj) + 0.0  # no negative zeros in the JSON
-    if isinstance(obj, np.integer):
-        return int(obj)
-    return obj
-
-
-@dataclass(eq=False)
-class Design:
-    """The offline design: every number the run-time law uses, with the checks that back them.
-
-    Attributes mirror the JSON document (``to_dict``/``from_dict``); see the README for the field list.
-    """
-
-    variant: str
-    scenario: dict
-    reference_bounds: dict
-    e0: list
-    z0: dict
-    polytope: dict
-    ismc: dict
-    predictor: dict
-    lmi: dict
-    switching: dict
-    mpc: dict
-    limits: dict
-    corrections: list = field(default_factory=list)
-    published: dict = field(default_factory=dict)
-    design_time_s: float = 0.0
-
-    def to_dict(self) -> dict:
-        return _jsonable({k: getattr(self, k) for k in self.__dataclass_fields__})
-
-    @classmethod
-    def from_dict(cls, data: dict) -> "Design":
-        missing = [k for k in cls.__dataclass_fields__ if k not in data and k not in
-                   ("corrections", "published", "design_time_s")]
-        if missing:
-            raise DesignError(f"design document lacks field(s) {', '.join(missing)}")
-        if data["variant"] not in VARIANTS:
-            raise DesignError(f"unknown variant {data['variant']!r}; expected one of {', '.join(VARIANTS)}")
-        return cls(**{k: data[k] for k in cls.__dataclass_fields__ if k in data})
-
-    def to_json(self, path: str | Path | None = None) -> str:
-        text = json.dumps(self.to_dict(), indent=2)
-        if path is not None:
-            Path(path).write_text(text + "\n")
-        return text
-
-    @classmethod
-    def from_json(cls, path_or_text: str | Path) -> "Design":
-        text = str(path_or_text)
-        if not text.lstrip().startswith("{"):
-            text = Path(path_or_text).read_text()
-        return cls.from_dict(json.loads(text))
-
-    def scenario_object(self) -> Scenario:
-        return Scenario.from_dict(self.scenario)
 
 
 def design(scenario: Scenario, variant: str = DEFAULT_VARIANT) -> Design:

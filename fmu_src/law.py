@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .design import Design
+from .design_document import Design
 from .mpc import IntervalMPC, SlidingMPC
 
 FEEDBACK, MPC = 0, 1

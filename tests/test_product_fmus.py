@@ -591,3 +591,12 @@ def test_orchestrator_host_and_in_process_objects_keep_working(fmus):
     assert proc.returncode == 0, proc.stderr[-3000:]
     err, mode = proc.stdout.split("MAXERR")[-1].split()
     assert float(err) < 1e-9 and mode == "1"  # same run (the reference is sampled at t + h vs k * h)
+
+
+def test_controller_run_time_needs_no_offline_tools(fmus):
+    """The controller FMU runs the law from its design resources: neither cvxpy nor scipy is imported."""
+    code = ("import sys; from fmpy import simulate_fmu; "
+            f"simulate_fmu({str(fmus['UnicycleController'])!r}, stop_time=0.002, output_interval=1e-3); "
+            "print(sorted(m for m in ('cvxpy', 'scipy', 'clarabel') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip().splitlines()[-1] == "[]"

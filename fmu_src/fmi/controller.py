@@ -8,7 +8,7 @@ feedthrough between communication points).  The designs of the three variants ar
 
 from __future__ import annotations
 
-from fmu_src.design import VARIANTS, Design
+from fmu_src.design_document import VARIANTS, Design
 from fmu_src.fmi import BaseSlave, Var
 from fmu_src.law import DIAGNOSTIC_NAMES, ControlLaw
 
