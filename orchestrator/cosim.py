@@ -24,7 +24,6 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import (FMU2Slave, fmi2Boolean, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Integer, fmi2Real, fmi2ValueReference)
 from fmpy import calloc, free
-from fmpy.fmi1 import FMICallException
 from fmpy.logging import addLoggerProxy
 
 from fmu_src.fmi.package import ensure_built
@@ -64,6 +63,7 @@ class Slave:
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzipdir,
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance_name)
         self._instantiated = False
+        self._do_step = self.fmu.dll.fmi2DoStep  # raw ctypes function (argument types set by fmpy)
 
     def _log(self, component, instance, status, category, message):
         self.messages.append(f"[{(category or b'').decode(errors='replace')}] "
@@ -76,7 +76,7 @@ class Slave:
         except Exception as exc:
             raise self.error(what, exc) from None
 
-    def error(self, what: str, exc: Exception) -> "FMUError":
+    def error(self, what: str, exc) -> "FMUError":
         log = "; ".join(self.messages[-3:]) or "no log message"
         return FMUError(f"{self.name}: {what} failed ({exc}): {log}")
 
@@ -94,10 +94,9 @@ class Slave:
         return Port(self, [self.vars[n] for n in names], direction)
 
     def step(self, t: float, h: float) -> None:
-        try:
-            self.fmu.fmi2DoStep(self.fmu.component, t, h, 1)
-        except FMICallException as exc:
-            raise self.error(f"fmi2DoStep(t={t:g}, h={h:g})", exc) from None
+        status = self._do_step(self.fmu.component, t, h, 1)
+        if status > 1:
+            raise self.error(f"fmi2DoStep(t={t:g}, h={h:g})", f"status {status}")
 
     def close(self) -> None:
         if self._instantiated:
@@ -124,7 +123,7 @@ class Port:
         for gi, (typ, vs) in enumerate(groups.items()):
             vr = (fmi2ValueReference * len(vs))(*[v.valueReference for v in vs])
             buf = (_CTYPES[typ] * len(vs))()
-            fn = getattr(fmu, f"fmi2{'Get' if direction == 'out' else 'Set'}{typ}")
+            fn = getattr(fmu.dll, f"fmi2{'Get' if direction == 'out' else 'Set'}{typ}")  # raw ctypes function
             self.groups.append((fn, vr, len(vs), buf, typ))
         pos = {id(v): (gi, k) for gi, (typ, vs) in enumerate(groups.items()) for k, v in enumerate(vs)}
         self.order = [pos[id(v)] for v in variables]
@@ -136,22 +135,18 @@ class Port:
 
     def get(self) -> list:
         g = self.groups
-        try:
-            for fn, vr, n, buf, _ in g:
-                fn(self.component, vr, n, buf)
-        except FMICallException as exc:
-            raise self.slave.error("reading outputs", exc) from None
+        for fn, vr, n, buf, typ in g:
+            if fn(self.component, vr, n, buf) > 1:
+                raise self.slave.error(f"fmi2Get{typ}", "error status")
         return [g[gi][3][k] for gi, k in self.order]
 
     def set(self, values) -> None:
         g = self.groups
         for (gi, k), value in zip(self.order, values):
             g[gi][3][k] = value
-        try:
-            for fn, vr, n, buf, _ in g:
-                fn(self.component, vr, n, buf)
-        except FMICallException as exc:
-            raise self.slave.error("setting inputs", exc) from None
+        for fn, vr, n, buf, typ in g:
+            if fn(self.component, vr, n, buf) > 1:
+                raise self.slave.error(f"fmi2Set{typ}", "error status")
 
 
 def simulate(scenario, variant: str, stop_time: float, step: float, master: str = "gauss-seidel",
