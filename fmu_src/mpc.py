@@ -7,7 +7,6 @@ infeasible solve is reported (``success`` false) and never yields NaN: the law t
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
 
@@ -126,7 +125,7 @@ class SlidingMPC(_MPCBase):
         vd, wd = p[6], p[7]
 
         def f(x, u):
-            e1, e2, e3, _, _, thd = x[0], x[1], x[2], x[3], x[4], x[5]
+            e1, e2, thd = x[0], x[1], x[5]
             return ca.vertcat(u[0], u[1], -(wd - u[0]) * e2 + vd * ca.sin(e1),
                               vd * ca.cos(thd), vd * ca.sin(thd), wd)
 

@@ -7,7 +7,7 @@ theta_d is the heading of p', continuous (unwrapped, theta_d = theta_d(0) + inte
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import minimize_scalar
@@ -29,6 +29,9 @@ class _Reference:
 
     #: the heading may change by less than this between two unwrapping points [s]
     unwrap_step = 0.02
+
+    def __post_init__(self):
+        self._cache = [0.0, self._heading_at(0.0)]  # (t, theta_d) last unwrapped; a memo, not a field
 
     def _derivatives(self, t, m=math):
         """Return (x, y, x', y', x'', y'') at t; ``m`` is ``math`` for scalars or ``numpy`` for arrays."""
@@ -118,11 +121,6 @@ class FigureEight(_Reference):
     wy: float = 0.42
     cx: float = 0.0
     cy: float = 0.0
-    _cache: list = field(default_factory=list, repr=False, compare=False)
-
-    def __post_init__(self):
-        self._cache[:] = [0.0, self._heading_at(0.0)]
-
     def _derivatives(self, t, m=math):
         ax, ay, wx, wy = self.ax, self.ay, self.wx, self.wy
         cxt, sxt = m.cos(wx * t), m.sin(wx * t)
@@ -150,11 +148,6 @@ class Circle(_Reference):
     phase: float = 0.0
     cx: float = 0.0
     cy: float = 0.0
-    _cache: list = field(default_factory=list, repr=False, compare=False)
-
-    def __post_init__(self):
-        self._cache[:] = [0.0, self._heading_at(0.0)]
-
     def _derivatives(self, t, m=math):
         r, w = self.radius, self.omega
         c, s = m.cos(w * t + self.phase), m.sin(w * t + self.phase)

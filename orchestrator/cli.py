@@ -7,7 +7,6 @@ Exit status of ``run``: 0 all constraints held, 3 a constraint was violated (0 w
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import warnings
 from pathlib import Path

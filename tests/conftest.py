@@ -48,3 +48,23 @@ def fmi2_host(tmp_path_factory) -> Path:
     if proc.returncode != 0:
         pytest.fail(f"compiling tests/host/fmi2_host.c failed:\n{proc.stderr}")
     return exe
+
+
+@pytest.fixture(scope="session")
+def scenario():
+    """The paper scenario (Section V)."""
+    from fmu_src.scenario import Scenario
+
+    return Scenario.preset("paper")
+
+
+@pytest.fixture(scope="session")
+def designs(scenario) -> dict:
+    """The design of every variant for the paper scenario (warnings of the paper variants silenced)."""
+    import warnings
+
+    from fmu_src.design import VARIANTS, design
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return {v: design(scenario, v) for v in VARIANTS}

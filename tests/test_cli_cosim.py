@@ -6,7 +6,6 @@ stderr a user sees are also checked through the installed entry point in a subpr
 from __future__ import annotations
 
 import json
-import os
 import random
 import shutil
 import subprocess

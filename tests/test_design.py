@@ -21,18 +21,6 @@ E0 = (0.0708, -1.5316, 0.3926)
 
 
 @pytest.fixture(scope="module")
-def scenario() -> Scenario:
-    return Scenario.preset("paper")
-
-
-@pytest.fixture(scope="module")
-def designs(scenario) -> dict:
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return {v: design(scenario, v) for v in VARIANTS}
-
-
-@pytest.fixture(scope="module")
 def docs(designs) -> dict:
     """The design JSON documents, parsed strictly (NaN or Infinity in the text is an error)."""
     def reject(token):

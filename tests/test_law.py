@@ -11,22 +11,9 @@ import pytest
 
 from fmu_src.design import VARIANTS, design
 from fmu_src.law import DIAGNOSTIC_NAMES, FEEDBACK, ControlLaw, LawInputError
-from fmu_src.scenario import Scenario
 from plant_model import UnicyclePlant
 
 _SOLVE_TIME = DIAGNOSTIC_NAMES.index("mpc_solve_time")  # wall-clock, the only non-deterministic output
-
-
-@pytest.fixture(scope="module")
-def scenario() -> Scenario:
-    return Scenario.preset("paper")
-
-
-@pytest.fixture(scope="module")
-def designs(scenario) -> dict:
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return {v: design(scenario, v) for v in VARIANTS}
 
 
 @pytest.fixture(scope="module")

@@ -4,28 +4,13 @@ to the state feedback when a solve fails."""
 from __future__ import annotations
 
 import math
-import warnings
 
 import numpy as np
 import pytest
 
-from fmu_src.design import design
 from fmu_src.law import FEEDBACK, MPC, MPC_STATUS_CODES, ControlLaw
 from fmu_src.mpc import IntervalMPC, MPCResult, SlidingMPC
-from fmu_src.scenario import Scenario
 from plant_model import UnicyclePlant
-
-
-@pytest.fixture(scope="module")
-def scenario() -> Scenario:
-    return Scenario.preset("paper")
-
-
-@pytest.fixture(scope="module")
-def designs(scenario) -> dict:
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return {v: design(scenario, v) for v in ("corrected", "paper-published", "paper")}
 
 
 @pytest.fixture(scope="module")

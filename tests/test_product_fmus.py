@@ -8,7 +8,6 @@ same steps instead.
 from __future__ import annotations
 
 import ctypes
-import json
 import math
 import subprocess
 import sys
