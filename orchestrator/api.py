@@ -15,7 +15,7 @@ from fmu_src.design import DEFAULT_VARIANT, Design, design as make_design
 from fmu_src.scenario import Scenario
 
 from . import inprocess, plots
-from .results import write_csv
+from .results import write_csv, write_violations
 from .summary import summarise
 
 ENGINES = ("fmpy", "in-process")
@@ -37,7 +37,8 @@ class Result:
         return bool(self.summary["constraints"]["satisfied"])
 
     def write(self, out_dir: str | Path, with_plots: bool = True) -> Path:
-        """Write summary.json, results.csv, design.json and the plots into ``out_dir``.
+        """Write summary.json, results.csv, design.json, the plots and, when a constraint was violated,
+        violations.csv (every violating sample with its time and excess) into ``out_dir``.
 
         The files are written into a temporary sibling folder that is renamed at the end, so an interrupted run
         never leaves a directory that looks complete.
@@ -47,6 +48,10 @@ class Result:
         tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
         try:
             write_csv(self.signals, tmp / "results.csv")
+            if not self.satisfied:
+                sc = self.scenario
+                write_violations(self.signals, {"x": sc.x_set, "y": sc.y_set, "v": sc.v_set, "omega": sc.omega_set},
+                                 tmp / "violations.csv")
             self.design.to_json(tmp / "design.json")
             title = f"{self.summary['scenario']}, {self.summary['variant']}, {self.summary['engine']}"
             if with_plots:

@@ -37,3 +37,22 @@ def write_csv(signals: np.ndarray, path: str | Path) -> None:
 def read_csv(path: str | Path) -> np.ndarray:
     """Read a CSV written by ``write_csv`` back into a structured array."""
     return np.genfromtxt(path, delimiter=",", names=True, deletechars="", dtype=None, encoding="utf-8")
+
+
+def write_violations(signals: np.ndarray, limits: dict, path: str | Path) -> int:
+    """Write every sample outside its set as a row (time, variable, value, lower, upper, excess); return the count.
+
+    ``limits`` maps a signal name to its (lower, upper) bounds.
+    """
+    rows = []
+    t = signals["time"]
+    for name, (lo, hi) in limits.items():
+        values = signals[name]
+        excess = np.maximum(values - hi, lo - values)
+        for k in np.nonzero(excess > 0.0)[0]:
+            rows.append((float(t[k]), name, float(values[k]), lo, hi, float(excess[k])))
+    rows.sort(key=lambda r: (r[0], r[1]))
+    with open(path, "w", newline="") as fh:
+        fh.write('"time","variable","value","lower","upper","excess"\n')
+        csv.writer(fh, lineterminator="\n").writerows(rows)
+    return len(rows)

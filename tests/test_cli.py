@@ -217,8 +217,14 @@ def test_tight_workspace_heading_outward_exits_3(tmp_path, capsys):
     assert summary["constraints"]["satisfied"] is False
     assert code == EXIT_VIOLATION
     assert "constraint violated" in err and "x (" in err
-    # the results of a violating run are still written completely, never partially
-    assert {p.name for p in out.iterdir()} == RUN_FILES
+    # the results of a violating run are still written completely, never partially, with every violation listed
+    assert {p.name for p in out.iterdir()} == RUN_FILES | {"violations.csv"}
+    listed = read_csv(out / "violations.csv")
+    c = summary["constraints"]
+    assert listed.size == sum(c[k]["violations"] for k in ("x", "y", "v", "omega")) > 0
+    assert float(np.min(listed["time"])) == pytest.approx(min(c[k]["first_violation_time"] for k in ("x", "y")
+                                                              if c[k]["violations"]))
+    assert np.all(listed["excess"] > 0)
     # with --allow-violations the same run exits 0
     code = main(["run", "--in-process", "--scenario", str(path), "--stop-time", "2", "--out", str(tmp_path / "r2"),
                  "--quiet", "--allow-violations"])
