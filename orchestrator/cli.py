@@ -140,6 +140,11 @@ def _design(args) -> int:
 
 def _run(args) -> int:
     sc = resolve_scenario(args.scenario)
+    if not args.in_process and not args.quiet:
+        from fmu_src.fmi.package import is_current
+
+        if not is_current(sc, args.variant, args.fmu_dir):
+            print(f"building the FMUs into {args.fmu_dir}/ (missing or stale)", file=sys.stderr)
     update, close = _progress_bar(args.quiet, f"{'in-process' if args.in_process else 'co-simulation'} "
                                               f"{sc.name}/{args.variant}")
     try:
