@@ -68,3 +68,14 @@ def designs(scenario) -> dict:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         return {v: design(scenario, v) for v in VARIANTS}
+
+
+@pytest.fixture(scope="session")
+def product_fmu_dir(tmp_path_factory, scenario) -> Path:
+    """The three product FMUs built once for the paper scenario, corrected variant (treat as read-only: copy the
+    folder before changing anything in it)."""
+    from fmu_src.fmi.package import build_all
+
+    out = tmp_path_factory.mktemp("product_fmus")
+    build_all(scenario, "corrected", out)
+    return out

@@ -68,16 +68,14 @@ def corrupt_bytes() -> bytes:
 
 # ----------------------------------------------------------------------------------------------- fixtures
 @pytest.fixture(scope="module")
-def paper() -> Scenario:
-    return Scenario.preset("paper")
+def paper(scenario) -> Scenario:
+    return scenario
 
 
 @pytest.fixture(scope="module")
-def built(tmp_path_factory, paper) -> Path:
+def built(product_fmu_dir) -> Path:
     """The paper scenario's FMUs, built once."""
-    out = tmp_path_factory.mktemp("fmus")
-    build_all(paper, "corrected", out)
-    return out
+    return product_fmu_dir
 
 
 @pytest.fixture(scope="module")

@@ -21,7 +21,7 @@ from fmpy import read_model_description
 from fmpy.cross_check import validate_result
 from fmpy.cross_check.validate_vendor_repo import read_csv as cross_check_read_csv
 
-from fmu_src.fmi.package import STAMP, build_all, ensure_built, fmu_paths, is_current
+from fmu_src.fmi.package import STAMP, ensure_built, fmu_paths, is_current
 from fmu_src.scenario import Scenario
 from orchestrator.api import run
 from orchestrator.cosim import FMUError, Slave, simulate
@@ -37,16 +37,14 @@ PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 # ----------------------------------------------------------------------------------------------- fixtures
 @pytest.fixture(scope="module")
-def paper() -> Scenario:
-    return Scenario.preset("paper")
+def paper(scenario) -> Scenario:
+    return scenario
 
 
 @pytest.fixture(scope="module")
-def fmu_dir(tmp_path_factory, paper) -> Path:
+def fmu_dir(product_fmu_dir) -> Path:
     """The three FMUs built once for the paper scenario, corrected variant."""
-    out = tmp_path_factory.mktemp("fmus")
-    build_all(paper, VARIANT, out)
-    return out
+    return product_fmu_dir
 
 
 @pytest.fixture(scope="module")

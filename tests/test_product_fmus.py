@@ -42,10 +42,9 @@ OK, ERROR = 0, 3
 
 # ------------------------------------------------------------------ fixtures
 @pytest.fixture(scope="session")
-def fmus(tmp_path_factory) -> dict[str, Path]:
+def fmus(product_fmu_dir) -> dict[str, Path]:
     """The three FMUs of the paper scenario (variant corrected)."""
-    paths = build_all(Scenario.preset("paper"), "corrected", tmp_path_factory.mktemp("product"))
-    return {p.stem: p for p in paths}
+    return {p.stem: p for p in sorted(product_fmu_dir.glob("*.fmu"))}
 
 
 @pytest.fixture(scope="session")
