@@ -79,3 +79,20 @@ def product_fmu_dir(tmp_path_factory, scenario) -> Path:
     out = tmp_path_factory.mktemp("product_fmus")
     build_all(scenario, "corrected", out)
     return out
+
+
+def fmi2_callbacks(log):
+    """fmi2CallbackFunctions with ``log(env, instance, status, category, message)`` as the logger; fmpy's proxy
+    formats the variadic message first.  Keep the returned object alive as long as the instance."""
+    import ctypes
+
+    from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
+                           fmi2CallbackLoggerTYPE)
+    from fmpy.logging import addLoggerProxy
+
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(log)
+    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(ctypes.CDLL(None).calloc)
+    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(ctypes.CDLL(None).free)
+    addLoggerProxy(ctypes.byref(callbacks))
+    return callbacks

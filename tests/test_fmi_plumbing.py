@@ -12,10 +12,9 @@ from xml.etree import ElementTree
 
 import numpy as np
 import pytest
+from conftest import fmi2_callbacks
 from fmpy import read_model_description
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Real, fmi2ValueReference)
-from fmpy.logging import addLoggerProxy
+from fmpy.fmi2 import FMU2Slave, fmi2Real, fmi2ValueReference
 from fmpy.validation import validate_fmu
 
 from fmu_src.fmi import build
@@ -34,11 +33,7 @@ class Instance:
     def __init__(self, fmu_dir: Path, name: str = "inst", logging_on: bool = False):
         self.md = read_model_description(str(fmu_dir))
         self.messages: list[tuple[int, str]] = []
-        self.callbacks = fmi2CallbackFunctions()
-        self.callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
-        self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(ctypes.CDLL(None).calloc)
-        self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(ctypes.CDLL(None).free)
-        addLoggerProxy(ctypes.byref(self.callbacks))
+        self.callbacks = fmi2_callbacks(self._log)
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=str(fmu_dir),
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
         self.fmu.instantiate(callbacks=self.callbacks, loggingOn=logging_on)

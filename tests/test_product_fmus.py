@@ -17,11 +17,10 @@ from xml.etree import ElementTree
 
 import numpy as np
 import pytest
+from conftest import fmi2_callbacks
 from fmpy import read_model_description
-from fmpy.fmi2 import (FMU2Slave, fmi2Boolean, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Integer, fmi2Real, fmi2String,
+from fmpy.fmi2 import (FMU2Slave, fmi2Boolean, fmi2Integer, fmi2Real, fmi2String,
                        fmi2ValueReference)
-from fmpy.logging import addLoggerProxy
 from fmpy.validation import validate_fmu
 
 from fmu_src.design import Design
@@ -92,11 +91,7 @@ class Fmu:
         self.vars = {v.name: v for v in self.md.modelVariables}
         self.outputs = [v.name for v in self.md.modelVariables if v.causality == "output"]
         self.messages: list[tuple[int, str]] = []
-        self.callbacks = fmi2CallbackFunctions()
-        self.callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
-        self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(ctypes.CDLL(None).calloc)
-        self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(ctypes.CDLL(None).free)
-        addLoggerProxy(ctypes.byref(self.callbacks))
+        self.callbacks = fmi2_callbacks(self._log)
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=str(fmu_dir),
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
         self.fmu.instantiate(callbacks=self.callbacks, loggingOn=False)
