@@ -49,7 +49,9 @@ CORRECTED_TUNING = {
     "workspace_margin": 0.03,         # the MPC keeps |x|, |y| <= limit - margin (correction 7)
     "boundary_layer_min": 0.002,      # phi = max(0.002, zeta dt) (correction 6)
     "mpc_weight_scale": 1e-4,         # the paper's W0, W1, W2 scaled for conditioning (correction 7)
-    "soft_penalty": 1e3,              # L1 penalty on the soft-constraint slacks
+    # L1 penalties of the soft constraints, by priority: workspace and actuator budget first, then the heading
+    # limit, then the terminal set (reached over several MPC instants rather than at any price in one horizon)
+    "soft_penalty": {"workspace": 1e4, "speed": 1e4, "heading": 1e3, "terminal": 10.0},
 }
 
 CORRECTIONS = [
@@ -73,8 +75,9 @@ CORRECTIONS = [
     "phi = max(0.002, zeta dt); Lemma 1's worst-case gain is far above the input budget.",
     "7. The MPC predicts with the sliding dynamics (rho evaluated along the prediction, the reference propagated by "
     "(3) with v_d, w_d held), constrains the real position x = x_d - c(theta) e2 + s(theta) e3, "
-    "y = y_d - s(theta) e2 - c(theta) e3 to X, Y shrunk by a margin, uses soft state constraints with an L1 "
-    "penalty, terminal set E_f, and the paper's weights scaled by 1e-4.",
+    "y = y_d - s(theta) e2 - c(theta) e3 to X, Y shrunk by a margin, uses soft state constraints with L1 "
+    "penalties ordered by priority (workspace and speed budget 1e4, heading 1e3, terminal set E_f 10), and the "
+    "paper's weights scaled by 1e-4.",
 ]
 
 

@@ -115,7 +115,10 @@ class SlidingMPC(_MPCBase):
         W2 = np.diag(design_mpc["W2"]) * sc
         P = np.asarray(P, float)
         r2, vmax_s = float(design_mpc["rho2_max"]), float(design_mpc["speed_max"])
-        e1l, mg, pen = float(design_mpc["e1_limit"]), float(design_mpc["workspace_margin"]), float(design_mpc["soft_penalty"])
+        e1l, mg = float(design_mpc["e1_limit"]), float(design_mpc["workspace_margin"])
+        pen = design_mpc["soft_penalty"]
+        # slack order per node: heading, x, y, speed; then the terminal set
+        weights = ca.DM([pen["heading"], pen["workspace"], pen["workspace"], pen["speed"]] * N + [pen["terminal"]])
         tau1, tau2 = design_mpc["tau_bar"]
         (xlo, xhi), (ylo, yhi) = limits["x"], limits["y"]
 
@@ -157,7 +160,7 @@ class SlidingMPC(_MPCBase):
         g += [ca.bilin(P, x[:3], x[:3]) - S[4 * N]]
         lbg += [-ca.inf]
         ubg += [1.0]
-        cost += ca.bilin(W0, x[:3], x[:3]) + pen * ca.sum1(S)
+        cost += ca.bilin(W0, x[:3], x[:3]) + ca.dot(weights, S)
         w = ca.vertcat(ca.vec(U), S)
         lbx = [-tau1, -tau2] * N + [0.0] * (4 * N + 1)
         ubx = [tau1, tau2] * N + [ca.inf] * (4 * N + 1)

@@ -158,6 +158,9 @@ def test_random_case(paper, seed):
     assert res.summary["constraints"]["satisfied"] is True
     settle = res.summary["tracking"]["settling_time_0.05"]
     assert settle is not None and settle <= 20.0, res.summary["tracking"]
+    # the speed budget of correction 3 outranks the terminal set in the MPC: commands stay off the actuator limits
+    ac = res.summary["actuation"]
+    assert ac["saturated_fraction_v"] <= 0.01 and ac["saturated_fraction_omega"] <= 0.01, ac
 
 
 # ----------------------------------------------------------------------------------------------- paper variants

@@ -48,11 +48,18 @@ def test_sliding_mpc_from_the_paper_e0(designs, ref0):
     assert res.solve_time_s >= 0.0
 
 
-def test_sliding_mpc_plan_reduces_the_error(designs, ref0):
-    """The predicted error at the end of the horizon is much smaller than e0 (the plan makes progress)."""
+def test_sliding_mpc_plan_reduces_the_error_within_the_speed_budget(designs, ref0):
+    """The predicted error shrinks over the horizon, and the plan keeps the speed budget of correction 3,
+    |v_d c(e1) + (w_d - u0_1) e3 - u0_2| <= speed_max, at every node (that soft constraint outranks the
+    terminal set)."""
     d = designs["corrected"]
     res = _sliding(d).solve(d.e0, ref0)
-    assert np.linalg.norm(res.states[-1]) < 0.5 * np.linalg.norm(d.e0)
+    norms = np.linalg.norm(res.states, axis=1)
+    assert norms[-1] < 0.6 * norms[0]
+    v_d, w_d = ref0[3], ref0[4]
+    e, u = res.states[:-1], res.controls
+    speed = v_d * np.cos(e[:, 0]) + (w_d - u[:, 0]) * e[:, 2] - u[:, 1]
+    assert np.max(np.abs(speed)) <= d.mpc["speed_max"] + 1e-6
 
 
 def test_sliding_mpc_warm_start_is_reused(designs, ref0):
@@ -67,7 +74,7 @@ def test_sliding_mpc_warm_start_is_reused(designs, ref0):
     second = mpc.solve(d.e0, ref0)
     assert second.success, second.status
     assert mpc._solver.stats()["iter_count"] < cold_iterations
-    np.testing.assert_allclose(second.controls, first.controls, atol=1e-5)
+    np.testing.assert_allclose(second.controls, first.controls, atol=1e-4)  # IPOPT tol 1e-6 on the scaled KKT
     # set_warm_start restores the memory exactly; reset forgets it
     other = _sliding(d)
     other.set_warm_start(memory)
