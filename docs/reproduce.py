@@ -5,7 +5,10 @@
 
 from __future__ import annotations
 
+import argparse
+import json
 import warnings
+from pathlib import Path
 
 from fmu_src.design import PUBLISHED, design
 from fmu_src.polytope import sinc_minimum
@@ -42,7 +45,55 @@ def rows() -> list[tuple[str, str, str]]:
     ]
 
 
+VARIANT_ORDER = ("corrected", "paper", "paper-published")
+
+
+def _never(x, fmt):
+    return "never" if x is None else fmt.format(x)
+
+
+def _abs_max(s, k):
+    return max(abs(s["constraints"][k]["min"]), abs(s["constraints"][k]["max"]))
+
+
+RUN_ROWS = [
+    ("constraints satisfied", lambda s: str(s["constraints"]["satisfied"])),
+    ("max abs x, y [m] (limit 1.6)", lambda s: f"{_abs_max(s, 'x'):.3f}, {_abs_max(s, 'y'):.3f}"),
+    ("max abs v [m/s], w [rad/s] (limits 5, 9)",
+     lambda s: f"{s['actuation']['max_abs_v']:.2f}, {s['actuation']['max_abs_omega']:.2f}"),
+    ("saturated v, w [% of steps]", lambda s: f"{100 * s['actuation']['saturated_fraction_v']:.1f}, "
+                                              f"{100 * s['actuation']['saturated_fraction_omega']:.1f}"),
+    ("error norm < 0.05 from [s]", lambda s: _never(s["tracking"]["settling_time_0.05"], "{:.3f}")),
+    ("error norm < 0.01 from [s]", lambda s: _never(s["tracking"]["settling_time_0.01"], "{:.3f}")),
+    ("final error norm (e1 unwrapped in the paper variants)", lambda s: f"{s['tracking']['final_error_norm']:.3g}"),
+    ("final position error sqrt(e2^2 + e3^2) [m]", lambda s: f"{s['tracking']['final_position_error']:.3g}"),
+    ("RMS step change v, w over the last 10 s", lambda s: f"{s['actuation']['rms_step_change_v_last_10s']:.2g}, "
+                                                          f"{s['actuation']['rms_step_change_omega_last_10s']:.2g}"),
+    ("predictor inclusion [% of steps]", lambda s: f"{100 * s['predictor']['inclusion_rate']:.2f}"),
+    ("MPC calls / failures", lambda s: f"{s['mpc']['calls']} / {s['mpc']['failures']}"),
+    ("MPC solve median / p95 / max [ms] (all calls, failed ones included)",
+     lambda s: "none solved" if s["mpc"]["solve_time_median_s"] is None else
+     f"{1e3 * s['mpc']['solve_time_median_s']:.2f} / {1e3 * s['mpc']['solve_time_p95_s']:.2f} / "
+     f"{1e3 * s['mpc']['solve_time_max_s']:.2f}"),
+    ("MPC last in charge at [s]", lambda s: _never(s["mpc"]["last_mpc_time"], "{:.3f}")),
+    ("wall time [s]", lambda s: f"{s['wall_time_s']:.2f}"),
+]
+
+
+def run_table(folder: Path) -> list[str]:
+    summaries = {v: json.loads((folder / f"paper-{v}" / "summary.json").read_text()) for v in VARIANT_ORDER}
+    lines = ["| figure | " + " | ".join(f"`{v}`" for v in VARIANT_ORDER) + " |", "|---|---|---|---|"]
+    lines += [f"| {name} | " + " | ".join(fn(summaries[v]) for v in VARIANT_ORDER) + " |" for name, fn in RUN_ROWS]
+    return lines
+
+
 def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=Path, help="folder holding paper-<variant>/summary.json of the three runs")
+    args = ap.parse_args()
+    if args.runs:
+        print("\n".join(run_table(args.runs)))
+        return
     print("| quantity | paper | from its equations (this code) |")
     print("|---|---|---|")
     for name, printed, ours in rows():
