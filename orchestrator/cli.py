@@ -11,7 +11,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from fmu_src.design import DEFAULT_VARIANT, VARIANTS, design as make_design
+from fmu_src.design import DEFAULT_VARIANT, VARIANTS, DesignError, design as make_design
 from fmu_src.scenario import ScenarioError
 
 from .api import MASTERS, resolve_scenario, run
@@ -107,6 +107,8 @@ def _dispatch(args) -> int:
             return min(check_fmus(args.fmus), 255)
     except ScenarioError as exc:
         return _fail(EXIT_USAGE, f"bad scenario: {exc}")
+    except DesignError as exc:
+        return _fail(EXIT_USAGE, f"scenario not designable for this variant: {exc}")
     except ValueError as exc:
         return _fail(EXIT_USAGE, str(exc))
     except Exception as exc:  # FMU, solver or file errors

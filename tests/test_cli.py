@@ -203,11 +203,22 @@ def test_tight_workspace_with_the_suggested_start_is_kept(tmp_path, capsys):
     assert "violated" not in capsys.readouterr().err
 
 
-def test_tight_workspace_heading_outward_exits_3(tmp_path, capsys):
-    """(1.15, 1.15, 0) heads out of [-1.2, 1.2]^2 with the reference to its left: x exceeds 1.2 within 0.1 s."""
+def test_tight_workspace_heading_outward_is_kept_by_the_corrected_variant(tmp_path, capsys):
+    """(1.15, 1.15, 0) heads out of [-1.2, 1.2]^2; the corrected MPC ranks the workspace first and keeps it."""
     path = _scenario_file(tmp_path, "tight_out", workspace=TIGHT, initial={"pose": [1.15, 1.15, 0.0]})
     out = tmp_path / "r"
-    code = main(["run", "--in-process", "--scenario", str(path), "--stop-time", "2", "--out", str(out), "--quiet"])
+    assert main(["run", "--in-process", "--scenario", str(path), "--stop-time", "2", "--out", str(out),
+                 "--quiet"]) == EXIT_OK
+    data = read_csv(out / "results.csv")
+    assert np.all(np.abs(data["x"]) <= 1.2) and np.all(np.abs(data["y"]) <= 1.2)
+
+
+def test_tight_workspace_heading_outward_exits_3(tmp_path, capsys):
+    """The same start with the paper variant (its equations): it leaves [-1.2, 1.2]^2 within 0.3 s."""
+    path = _scenario_file(tmp_path, "tight_out", workspace=TIGHT, initial={"pose": [1.15, 1.15, 0.0]})
+    out = tmp_path / "r"
+    code = main(["run", "--in-process", "--scenario", str(path), "--variant", "paper", "--stop-time", "2",
+                 "--out", str(out), "--quiet"])
     err = capsys.readouterr().err
     summary = json.loads((out / "summary.json").read_text())
     # the exit status follows the summary, which follows the signals
@@ -226,8 +237,8 @@ def test_tight_workspace_heading_outward_exits_3(tmp_path, capsys):
                                                               if c[k]["violations"]))
     assert np.all(listed["excess"] > 0)
     # with --allow-violations the same run exits 0
-    code = main(["run", "--in-process", "--scenario", str(path), "--stop-time", "2", "--out", str(tmp_path / "r2"),
-                 "--quiet", "--allow-violations"])
+    code = main(["run", "--in-process", "--scenario", str(path), "--variant", "paper", "--stop-time", "2",
+                 "--out", str(tmp_path / "r2"), "--quiet", "--allow-violations"])
     assert code == EXIT_OK
     assert "constraint violated" in capsys.readouterr().err
 
@@ -277,3 +288,16 @@ def test_bad_stop_time_exits_2(tmp_path, capsys):
     assert main(["run", "--in-process", "--stop-time", "-1", "--out", str(out), "--quiet"]) == EXIT_USAGE
     assert "stop_time" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_workspace_without_room_around_the_reference_exits_2(tmp_path, capsys):
+    """Workspace [-1, 1]^2 touches the figure-eight (|x_d|, |y_d| reach 1): the corrected design has no E_f that keeps
+    the workspace, which is a scenario problem (exit 2 naming it), not an FMU error."""
+    path = _scenario_file(tmp_path, "no_room", workspace={"x": [-1.0, 1.0], "y": [-1.0, 1.0]},
+                          initial={"pose": [0.9, 0.9, 1.5]})
+    code = main(["run", "--in-process", "--scenario", str(path), "--stop-time", "1", "--out", str(tmp_path / "r")])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert "not designable" in err and "no room to the workspace boundary" in err
+    assert not (tmp_path / "r").exists()
+

@@ -86,10 +86,15 @@ def tight(tmp_path_factory, paper) -> Path:
     return path
 
 
+#: the corrected variant keeps the tight scenario; the paper variant (its equations, frozen) leaves it within 0.5 s,
+#: which makes it a deterministic constraint violation for the orchestrator's checks
+VIOLATING = "paper"
+
+
 @pytest.fixture(scope="module")
 def tight_fmus(tmp_path_factory, tight) -> Path:
     out = tmp_path_factory.mktemp("fmus_tight")
-    build_all(Scenario.from_toml(tight), "corrected", out)
+    build_all(Scenario.from_toml(tight), VIOLATING, out)
     return out
 
 
@@ -122,25 +127,34 @@ def test_run_ok(capsys, built, tmp_path):
     assert "engine fmpy (gauss-seidel)" in stdout and f"results in {out}/" in stdout
 
 
+def test_tight_scenario_is_kept_by_the_corrected_variant(capsys, tight, tmp_path):
+    code, _, err = main(capsys, "run", "--in-process", "--scenario", tight, "--stop-time", 2, "--out",
+                        tmp_path / "res", "--quiet")
+    assert code == 0 and "constraint violated" not in err
+
+
 def test_run_violation_exits_3(tight, tight_fmus, tmp_path):
     out = tmp_path / "res"
-    proc = shell("run", "--scenario", tight, "--stop-time", 2, "--fmu-dir", tight_fmus, "--out", out, "--quiet")
+    proc = shell("run", "--scenario", tight, "--variant", VIOLATING, "--stop-time", 2, "--fmu-dir", tight_fmus,
+                 "--out", out, "--quiet")
     assert proc.returncode == 3, proc.stderr
     c = json.loads((out / "summary.json").read_text())["constraints"]
     assert c["satisfied"] is False
     assert c["x"]["violations"] > 0 and 0.0 < c["x"]["first_violation_time"] < 2.0 and c["x"]["max_violation"] > 0
-    assert c["x"]["max"] > 1.05
+    assert max(-c["x"]["min"], c["x"]["max"]) > 1.05
+    broken = [k for k in ("x", "y", "v", "omega") if c[k]["violations"]]
     lines = proc.stderr.strip().splitlines()
-    assert lines == [f"unicycle-cosim: constraint violated: x ({c['x']['violations']} samples, first at t = "
-                     f"{c['x']['first_violation_time']:.3f} s, by up to {c['x']['max_violation']:.4g})"], lines
+    assert lines == ["unicycle-cosim: constraint violated: " + "; ".join(
+        f"{k} ({c[k]['violations']} samples, first at t = {c[k]['first_violation_time']:.3f} s, by up to "
+        f"{c[k]['max_violation']:.4g})" for k in broken)], lines
     assert proc.stdout == ""
     assert {"results.csv", "summary.json", "design.json"} <= {p.name for p in out.iterdir()}
 
 
 def test_allow_violations_exits_0_and_still_reports(capsys, tight, tight_fmus, tmp_path):
     out = tmp_path / "res"
-    code, stdout, err = main(capsys, "run", "--scenario", tight, "--stop-time", 2, "--fmu-dir", tight_fmus,
-                             "--out", out, "--allow-violations")
+    code, stdout, err = main(capsys, "run", "--scenario", tight, "--variant", VIOLATING, "--stop-time", 2,
+                             "--fmu-dir", tight_fmus, "--out", out, "--allow-violations")
     assert code == 0
     summary = json.loads((out / "summary.json").read_text())
     c = summary["constraints"]
@@ -151,8 +165,8 @@ def test_allow_violations_exits_0_and_still_reports(capsys, tight, tight_fmus, t
 
 def test_tight_scenario_is_violated_in_process_too(capsys, tight, tmp_path):
     out = tmp_path / "res"
-    code, _, err = main(capsys, "run", "--in-process", "--scenario", tight, "--stop-time", 2, "--out", out,
-                        "--quiet")
+    code, _, err = main(capsys, "run", "--in-process", "--scenario", tight, "--variant", VIOLATING, "--stop-time", 2,
+                        "--out", out, "--quiet")
     assert code == 3 and "constraint violated: x (" in err
 
 
