@@ -20,6 +20,7 @@ import numpy as np
 
 from . import lmi
 from .design_document import DEFAULT_VARIANT, VARIANTS, Design, DesignError
+from .errors import tracking_errors
 from .ismc import lemma1
 from .polytope import B, Polytope, corrected_polytope, paper_polytope, sinc_minimum
 from .scenario import Scenario
@@ -81,17 +82,6 @@ CORRECTIONS = [
 ]
 
 
-def tracking_errors(pose, ref_pose, wrap: bool) -> np.ndarray:
-    """e = (e1, e2, e3) of eq. (2); with ``wrap`` the heading error is wrapped to (-pi, pi]."""
-    x, y, th = pose
-    xd, yd, thd = ref_pose
-    e1 = thd - th
-    if wrap:
-        e1 = math.remainder(e1, 2.0 * math.pi)
-    c, s = math.cos(th), math.sin(th)
-    return np.array([e1, c * (xd - x) + s * (yd - y), c * (yd - y) - s * (xd - x)])
-
-
 def predictor_matrices(p: Polytope) -> dict:
     """The matrices of the interval predictor (17): Abar = sum A~_j^+, Alow = sum A~_j^-, cal-A0..2, cal-B."""
     At = p.A_tilde
@@ -116,7 +106,7 @@ def design(scenario: Scenario, variant: str = DEFAULT_VARIANT) -> Design:
     rb = dict(scenario.reference_bounds)
     ref0 = scenario.reference().sample(0.0)
     wrap = variant == "corrected"
-    e0 = tracking_errors(scenario.pose0, (ref0.x, ref0.y, ref0.theta), wrap)
+    e0 = np.array(tracking_errors(scenario.pose0, (ref0.x, ref0.y, ref0.theta), wrap))
     limits = {"x": list(scenario.x_set), "y": list(scenario.y_set), "v": list(scenario.v_set),
               "omega": list(scenario.omega_set), "v_max": scenario.v_max, "omega_max": scenario.omega_max,
               "d_max": scenario.d_max}

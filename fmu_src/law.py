@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .design_document import Design
+from .errors import tracking_errors
 from .mpc import IntervalMPC, SlidingMPC
 
 FEEDBACK, MPC = 0, 1
@@ -152,13 +153,7 @@ class ControlLaw:
     # ------------------------------------------------------------------ pieces of the law
     def errors(self, pose, ref) -> tuple[float, float, float]:
         """e of eq. (2); the corrected variant wraps e1 to (-pi, pi]."""
-        x, y, th = pose
-        e1 = ref[2] - th
-        if self.corrected:
-            e1 = math.remainder(e1, 2.0 * math.pi)
-        c, s = math.cos(th), math.sin(th)
-        dx, dy = ref[0] - x, ref[1] - y
-        return (e1, c * dx + s * dy, c * dy - s * dx)
+        return tracking_errors(pose, ref, self.corrected)
 
     def lyapunov(self, e) -> float:
         """V_z: z'P0 z + z'P1 z+ - z'P2 z- on the predictor (22), or e'P e (corrected)."""
