@@ -54,7 +54,7 @@ def per_step_costs(scenario, variant: str = "corrected") -> dict:
         (solve if diag.mpc_solved_now else fb if diag.mode == FEEDBACK else hold).append(el)
         if k < n:
             plant.step(t, dt, v, w)
-    sol = np.array(law.counters["mpc_solve_times"])
+    sol = np.array(law.solve_times)
     return {
         "feedback_step_median_us": 1e6 * statistics.median(fb) if fb else None,
         "mpc_hold_step_median_us": 1e6 * statistics.median(hold) if hold else None,

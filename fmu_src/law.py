@@ -1,8 +1,21 @@
 """The run-time control law tau = u0 + u1 (10): errors (2), ISMC (11)-(14), interval predictor (17), switching
 (18) between the MPC and the state feedback (19), inverted through (5) to the robot commands (v, w).
 
-Only numpy and casadi are needed here; every number comes from a ``Design``.  One ``ControlLaw`` serves all three
-variants; the variant selects the equations where the paper and the corrected variant differ.
+Only numpy and casadi are needed here; every number comes from a ``Design``.  One class per law, behind the
+interface of ``ControlLaw``:
+
+``ControlLaw``
+    what both laws share: input checks, tracking errors (2), sliding variable (11) and its integral, switching timer
+    (every h) and test (18) on V_z, MPC bookkeeping, inversion (5), clipping to V x W, diagnostics and counters.
+``PaperLaw``
+    variants ``paper`` and ``paper-published``: predictor (17) summed over the vertices, gain (14), state feedback
+    (19) and V_z (22) on the predictor's z, Problem 1 (``IntervalMPC``), empty E_f.
+``CorrectedLaw``
+    variant ``corrected``, corrections 2-7 of the design notes: wrapped e1, max-over-vertices predictor
+    re-initialised at each MPC instant, polytopic-LMI feedback u0 = K e, V = e'Pe, gain with a boundary layer, MPC
+    on the sliding dynamics (``SlidingMPC``).
+
+``ControlLaw(design)`` returns the law of ``design.variant`` (a ``PaperLaw`` or a ``CorrectedLaw``).
 """
 
 from __future__ import annotations
@@ -14,7 +27,7 @@ import numpy as np
 
 from .design_document import Design
 from .errors import tracking_errors
-from .mpc import IntervalMPC, SlidingMPC
+from .mpc import IntervalMPC, MPCResult, SlidingMPC
 
 FEEDBACK, MPC = 0, 1
 MPC_STATUS_CODES = {"none": 0, "solved": 1, "failed": 2, "infeasible_empty_terminal_set": 3}
@@ -66,45 +79,52 @@ class Diagnostics:
                 int(self.included))
 
 
-def _pos(x: float) -> float:
-    return x if x > 0.0 else 0.0
+def _floats(values) -> list:
+    return [float(x) for x in values]
 
 
 class ControlLaw:
-    """Run-time law for one design.  ``step(t, pose, reference)`` returns (v, omega, Diagnostics)."""
+    """Run-time law of one design: ``step(t, pose, reference, dt)`` returns (v, omega, Diagnostics).
+
+    ``ControlLaw(design)`` returns an instance of the subclass implementing ``design.variant``.  This class holds
+    what the laws share; a subclass provides the heading-error convention ``wrap_heading``, ``lyapunov`` (the V_z of
+    the switching test (18)), ``feedback`` (u0 in feedback mode), ``ismc`` (u1 of (13) with its gain),
+    ``advance_predictor`` (the interval predictor) and ``_solve_mpc``, and sets ``self.mpc``.
+
+    Parameters
+    ----------
+    design : Design
+        The offline design; ``limits``, ``polytope["A0"]``, ``mpc["application_time"]``, ``switching["threshold"]``
+        and ``z0`` are read here, the rest by the subclass.
+    """
+
+    #: the design variants a subclass implements
+    variants: tuple[str, ...] = ()
+    #: whether e1 of (2) is wrapped to (-pi, pi]
+    wrap_heading = False
+
+    def __new__(cls, design: Design):
+        if cls is ControlLaw:
+            cls = _law_class(design.variant)
+        return super().__new__(cls)
 
     def __init__(self, design: Design):
+        if design.variant not in self.variants:
+            raise ValueError(f"{type(self).__name__} implements the variants {', '.join(self.variants)}, "
+                             f"not {design.variant!r}")
         self.design = design
         self.variant = design.variant
-        self.corrected = design.variant == "corrected"
         lim = design.limits
         self.v_lo, self.v_hi = lim["v"]
         self.w_lo, self.w_hi = lim["omega"]
-        self.d_max = float(lim["d_max"])
-        ism = design.ismc
-        self.gamma = float(ism["gamma"])
-        self.F_max, self.A_max = float(ism["F_max"]), float(ism["A_max"])
-        self.phi_min = float(ism.get("boundary_layer_min", 0.0))
         self.A0 = [list(map(float, row)) for row in design.polytope["A0"]]
         self.h = float(design.mpc["application_time"])
-        sw = design.switching
-        self.threshold = sw["threshold"]
-        if self.corrected:
-            self.K = [list(map(float, r)) for r in design.lmi["K"]]
-            self.P = [list(map(float, r)) for r in design.lmi["P"]]
-            self._pred_rows = self._sparse_rows(self.A0, design.predictor["A_tilde"])
-            self.mpc = SlidingMPC(design.mpc, design.lmi["P"], lim)
-        else:
-            pr = design.predictor
-            self._A0c, self._A1c, self._A2c, self._Bc = (np.asarray(pr[k], float) for k in ("A0c", "A1c", "A2c", "Bc"))
-            self.Kp = [np.asarray(k, float) for k in design.lmi["K"]]
-            self.Pp = [np.asarray(p, float) for p in design.lmi["P"]]
-            self.mpc = None if sw["empty"] else IntervalMPC(design.mpc, pr, design.lmi["P"], self.threshold)
-        self.reset()
+        self.threshold = design.switching["threshold"]
+        self.mpc: IntervalMPC | SlidingMPC | None = None
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
-        """Back to the state before the first step."""
+        """Back to the state before the first step; also empties ``solve_times``."""
         self.started = False
         self.e0 = (0.0, 0.0, 0.0)
         self.integral = [0.0, 0.0]                 # int_0^t G [A0 e + B u0], eq. (11)
@@ -115,113 +135,101 @@ class ControlLaw:
         self.prev_command = (0.0, 0.0)             # (v, omega) applied at the previous step
         self.mpc_status = MPC_STATUS_CODES["none"]
         self.mpc_solve_time = 0.0
-        self.last_time = None
-        self.counters = {"steps": 0, "mpc_calls": 0, "mpc_failures": 0, "mpc_solve_times": [],
-                         "included": 0, "inclusion_checked": 0, "saturated_v": 0, "saturated_omega": 0}
+        self.counters = {"steps": 0, "mpc_calls": 0, "mpc_failures": 0, "included": 0, "inclusion_checked": 0,
+                         "saturated_v": 0, "saturated_omega": 0}
+        #: wall time of every MPC solve since the last reset, in s: a measurement, not part of the state
+        self.solve_times: list[float] = []
         if self.mpc is not None:
             self.mpc.reset()
 
     def internal_state(self) -> dict:
-        """Everything the law remembers between steps (for FMU get/set/serialise state)."""
+        """Everything the law remembers between steps (for FMU get/set/serialise state).
+
+        Returns
+        -------
+        dict
+            Plain JSON types only (dict, list, float, int, bool), no None, and a fixed shape for a given design:
+            the same keys, list lengths and scalar types at every step.  ``mpc_warm_start`` is present when the
+            law has an MPC.
+        """
         st = {
-            "started": self.started, "e0": list(self.e0), "integral": list(self.integral), "z": list(self.z),
-            "mode": self.mode, "u0_hold": list(self.u0_hold), "next_switch_time": self.next_switch_time,
-            "prev_command": list(self.prev_command), "mpc_status": self.mpc_status,
-            "mpc_solve_time": self.mpc_solve_time, "last_time": self.last_time,
-            "counters": {k: (list(v) if isinstance(v, list) else v) for k, v in self.counters.items()},
+            "started": self.started, "e0": _floats(self.e0), "integral": _floats(self.integral),
+            "z": _floats(self.z), "mode": self.mode, "u0_hold": _floats(self.u0_hold),
+            "next_switch_time": float(self.next_switch_time), "prev_command": _floats(self.prev_command),
+            "mpc_status": self.mpc_status, "mpc_solve_time": float(self.mpc_solve_time),
+            "counters": dict(self.counters),
         }
         if self.mpc is not None:
             st["mpc_warm_start"] = self.mpc.warm_start()
         return st
 
     def restore_internal_state(self, st: dict) -> None:
-        self.started = bool(st["started"])
+        """Restore what ``internal_state()`` returned (or its JSON round trip); the steps that follow are bit
+        identical.  The structure is assumed checked against ``internal_state()``; ``solve_times`` is kept."""
+        self.started = st["started"]
         self.e0 = tuple(st["e0"])
         self.integral = list(st["integral"])
         self.z = list(st["z"])
-        self.mode = int(st["mode"])
+        self.mode = st["mode"]
         self.u0_hold = tuple(st["u0_hold"])
-        self.next_switch_time = float(st["next_switch_time"])
+        self.next_switch_time = st["next_switch_time"]
         self.prev_command = tuple(st["prev_command"])
-        self.mpc_status = int(st["mpc_status"])
-        self.mpc_solve_time = float(st["mpc_solve_time"])
-        self.last_time = st["last_time"]
-        self.counters = {k: (list(v) if isinstance(v, list) else v) for k, v in st["counters"].items()}
-        if self.mpc is not None and "mpc_warm_start" in st:
+        self.mpc_status = st["mpc_status"]
+        self.mpc_solve_time = st["mpc_solve_time"]
+        self.counters = dict(st["counters"])
+        if self.mpc is not None:
             self.mpc.set_warm_start(st["mpc_warm_start"])
 
-    # ------------------------------------------------------------------ pieces of the law
+    # ------------------------------------------------------------------ pieces of the law (subclasses)
     def errors(self, pose, ref) -> tuple[float, float, float]:
-        """e of eq. (2); the corrected variant wraps e1 to (-pi, pi]."""
-        return tracking_errors(pose, ref, self.corrected)
+        """e of eq. (2), see ``fmu_src.errors.tracking_errors``; e1 wrapped if ``wrap_heading``."""
+        return tracking_errors(pose, ref, self.wrap_heading)
 
     def lyapunov(self, e) -> float:
-        """V_z: z'P0 z + z'P1 z+ - z'P2 z- on the predictor (22), or e'P e (corrected)."""
-        if self.corrected:
-            (p11, p12, p13), (_, p22, p23), (_, _, p33) = self.P
-            e1, e2, e3 = e
-            return p11 * e1 * e1 + p22 * e2 * e2 + p33 * e3 * e3 + 2.0 * (p12 * e1 * e2 + p13 * e1 * e3 + p23 * e2 * e3)
-        z = np.asarray(self.z)
-        P0, P1, P2 = self.Pp
-        return float(np.dot(P0 * z, z) + np.dot(P1 * z, np.maximum(z, 0)) - np.dot(P2 * z, np.maximum(-z, 0)))
+        """V_z of the switching test (18) at the measured error ``e``."""
+        raise NotImplementedError
 
-    def _feedback(self, e) -> tuple[float, float]:
-        if self.corrected:
-            K = self.K
-            return (K[0][0] * e[0] + K[0][1] * e[1] + K[0][2] * e[2], K[1][0] * e[0] + K[1][1] * e[1] + K[1][2] * e[2])
-        z = np.asarray(self.z)
-        u = self.Kp[0] @ z + self.Kp[1] @ np.maximum(z, 0) + self.Kp[2] @ np.maximum(-z, 0)
-        return (float(u[0]), float(u[1]))
+    def feedback(self, e) -> tuple[float, float]:
+        """u0 in feedback mode at the measured error ``e``."""
+        raise NotImplementedError
 
-    def _ismc(self, e, s) -> tuple[tuple[float, float], float]:
-        """u1 of (13) with gain (14), or the corrected gain with a boundary layer (correction 6)."""
-        sn = math.hypot(s[0], s[1])
-        if self.corrected:
-            v, w = self.prev_command
-            zeta = self.gamma + self.d_max * math.hypot(w, v) + (1.0 + self.d_max) * abs(w) * abs(e[2])
-            den = max(sn, self.phi_min, zeta * self._dt)
-        else:
-            zeta = self.gamma + self.F_max + self.A_max * math.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2)
-            if sn == 0.0:
-                return (0.0, 0.0), zeta
-            den = sn
-        return (-zeta * s[0] / den, -zeta * s[1] / den), zeta
+    def ismc(self, e, s, dt: float) -> tuple[tuple[float, float], float]:
+        """(u1 of (13), its gain zeta) for the error ``e``, sliding variable ``s`` (11) and step ``dt``."""
+        raise NotImplementedError
 
-    @staticmethod
-    def _sparse_rows(A0, At) -> list:
-        """Per row i, the non-zero (j, a) of A0 and, for each vertex, of A~_j: the predictor's work list."""
-        rows = []
-        for i in range(3):
-            base = [(j, float(A0[i][j])) for j in range(3) if A0[i][j] != 0.0]
-            verts = [[(j, float(M[i][j])) for j in range(3) if M[i][j] != 0.0] for M in At]
-            rows.append((base, verts if any(verts) else []))
-        return rows
+    def advance_predictor(self, u0, dt: float) -> None:
+        """Move the interval predictor ``z`` = (lower, upper) one Euler step of ``dt`` with the nominal ``u0``."""
+        raise NotImplementedError
 
-    def _advance_predictor(self, u0, dt: float) -> None:
-        """One Euler step of the interval predictor: (17), or correction 4 (max over the vertices)."""
-        z = self.z
-        if self.corrected:
-            lo, hi = z[:3], z[3:]
-            new = [0.0] * 6
-            for i, (base, verts) in enumerate(self._pred_rows):
-                up = sum(a * (hi[j] if a > 0 else lo[j]) for j, a in base)
-                dn = sum(a * (lo[j] if a > 0 else hi[j]) for j, a in base)
-                if verts:
-                    up += max(sum(m * (hi[j] if m > 0 else lo[j]) for j, m in v) for v in verts)
-                    dn += min(sum(m * (lo[j] if m > 0 else hi[j]) for j, m in v) for v in verts)
-                bu = u0[i] if i < 2 else 0.0
-                new[i] = lo[i] + dt * (dn + bu)
-                new[i + 3] = hi[i] + dt * (up + bu)
-            self.z = new
-        else:
-            zz = np.asarray(z)
-            dz = self._A0c @ zz + self._A1c @ np.maximum(zz, 0) + self._A2c @ np.maximum(-zz, 0) + self._Bc @ np.asarray(u0)
-            self.z = np.clip(zz + dt * dz, -1e150, 1e150).tolist()
+    def _solve_mpc(self, e, reference) -> MPCResult:
+        """Solve the MPC at an MPC instant."""
+        raise NotImplementedError
 
     # ------------------------------------------------------------------ the step
     def step(self, t: float, pose, reference, dt: float):
-        """Compute (v, omega) at time t from the measured pose and the reference (x_d, y_d, theta_d, v_d, w_d),
-        held over [t, t + dt); advance the integrators to t + dt.  Returns (v, omega, Diagnostics)."""
+        """Compute (v, omega) at time t, hold them over [t, t + dt) and advance the integrators to t + dt.
+
+        Parameters
+        ----------
+        t, dt : float
+            Current time and step, s (dt > 0).
+        pose : sequence of 3 floats
+            Measured (x, y, theta).
+        reference : sequence of 5 floats
+            (x_d, y_d, theta_d, v_d, omega_d) at t.
+
+        Returns
+        -------
+        v, omega : float
+            The commands (5b), (5a) with tau = u0 + u1 (10), clipped to V and W.
+        Diagnostics
+            What the step computed.
+
+        Raises
+        ------
+        LawInputError
+            On a wrong number of values or a non-finite one, or dt <= 0; the state is then left unchanged.
+        """
         if len(pose) != 3:
             raise LawInputError(f"pose must be (x, y, theta), got {len(pose)} values")
         if len(reference) != 5:
@@ -232,31 +240,21 @@ class ControlLaw:
                 raise LawInputError(f"{name} must be finite, got {val!r}")
         if not dt > 0.0:
             raise LawInputError(f"dt must be > 0, got {dt!r}")
-        self._dt = dt
         e = self.errors(pose, reference)
         if not self.started:
             self.started = True
             self.e0 = e
             self.next_switch_time = t
         e0, I, A0 = self.e0, self.integral, self.A0
-        s = (e[0] - e0[0] - I[0], e[1] - e0[1] - I[1])
+        s = (e[0] - e0[0] - I[0], e[1] - e0[1] - I[1])   # (11): G e - G e(0) - int G [A0 e + B u0], G = B'
 
         solved_now = False
         if t >= self.next_switch_time - 1e-9:
             self.next_switch_time += self.h
-            if self.corrected:
-                self._reinitialise_predictor(e, s)
-            V = self.lyapunov(e)
-            inside = self.threshold is not None and V <= self.threshold
-            if inside:
-                self.mode = FEEDBACK
-            else:
-                self.mode = MPC
-                solved_now = True
-                self._solve_mpc(e, reference)
-        u0 = self._feedback(e) if self.mode == FEEDBACK else self.u0_hold
+            solved_now = self._switching_instant(e, s, reference)
+        u0 = self.feedback(e) if self.mode == FEEDBACK else self.u0_hold
 
-        u1, zeta = self._ismc(e, s)
+        u1, zeta = self.ismc(e, s, dt)
         tau1, tau2 = u0[0] + u1[0], u0[1] + u1[1]
         omega = reference[4] - tau1                   # (5a)
         v = reference[3] * math.cos(e[0]) - tau2      # (5b)
@@ -279,35 +277,192 @@ class ControlLaw:
         # integrators to t + dt (explicit Euler, as the plant)
         I[0] += dt * (A0[0][0] * e[0] + A0[0][1] * e[1] + A0[0][2] * e[2] + u0[0])
         I[1] += dt * (A0[1][0] * e[0] + A0[1][1] * e[1] + A0[1][2] * e[2] + u0[1])
-        self._advance_predictor(u0, dt)
+        self.advance_predictor(u0, dt)
         self.prev_command = (v, omega)
-        self.last_time = t
         return v, omega, diag
 
-    def _reinitialise_predictor(self, e, s) -> None:
-        """Correction 4: restart the interval from the measured e, rows 1-2 widened by the sliding error."""
-        wid = [abs(s[0]) + 2.0 * self.phi_min, abs(s[1]) + 2.0 * self.phi_min, 0.0]
-        self.z = [e[i] - wid[i] for i in range(3)] + [e[i] + wid[i] for i in range(3)]
+    def _switching_instant(self, e, s, reference) -> bool:
+        """Switching test (18) at t_i = t_0 + i h: state feedback if V_z <= threshold (E_f of (22)), else the MPC.
+        Returns whether the MPC was called."""
+        if self.threshold is not None and self.lyapunov(e) <= self.threshold:
+            self.mode = FEEDBACK
+            return False
+        self.mode = MPC
+        self._mpc_instant(e, reference)
+        return True
 
-    def _solve_mpc(self, e, reference) -> None:
+    def _mpc_instant(self, e, reference) -> None:
+        """Solve the MPC and hold its first control over [t_i, t_i + h); on a failed solve, state feedback."""
+        res = self._solve_mpc(e, reference)
         c = self.counters
+        c["mpc_calls"] += 1
+        self.solve_times.append(res.solve_time_s)
+        self.mpc_solve_time = res.solve_time_s
+        if res.success:
+            self.mpc_status = MPC_STATUS_CODES["solved"]
+            self.u0_hold = res.u0
+        else:
+            c["mpc_failures"] += 1
+            self.mpc_status = MPC_STATUS_CODES["failed"]
+            self.mode = FEEDBACK
+
+
+class PaperLaw(ControlLaw):
+    """The paper's law (variants ``paper`` and ``paper-published``), on the interval predictor z = (z_lower, z_upper).
+
+    Predictor (17) with the bounds summed over the polytope's vertices, ISMC gain (14), state feedback (19) and V_z
+    of (22) on z, Problem 1 by ``IntervalMPC``.  When (22) gives an empty E_f (beta <= 0) there is no MPC: each MPC
+    instant is counted as failed (``infeasible_empty_terminal_set``) and the state feedback is used.
+    """
+
+    variants = ("paper", "paper-published")
+
+    def __init__(self, design: Design):
+        super().__init__(design)
+        ism = design.ismc
+        self.gamma = float(ism["gamma"])
+        self.F_max, self.A_max = float(ism["F_max"]), float(ism["A_max"])
+        pr = design.predictor
+        self._A0c, self._A1c, self._A2c, self._Bc = (np.asarray(pr[k], float) for k in ("A0c", "A1c", "A2c", "Bc"))
+        self.Kp = [np.asarray(k, float) for k in design.lmi["K"]]
+        self.Pp = [np.asarray(p, float) for p in design.lmi["P"]]
+        if not design.switching["empty"]:
+            self.mpc = IntervalMPC(design.mpc, pr, design.lmi["P"], self.threshold)
+        self.reset()
+
+    def lyapunov(self, e) -> float:
+        """V_z = z'P0 z + z'P1 z+ - z'P2 z- of (22) on the predictor's z (``e`` is not used)."""
+        z = np.asarray(self.z)
+        P0, P1, P2 = self.Pp
+        return float(np.dot(P0 * z, z) + np.dot(P1 * z, np.maximum(z, 0)) - np.dot(P2 * z, np.maximum(-z, 0)))
+
+    def feedback(self, e) -> tuple[float, float]:
+        """u0 = K0 z + K1 z+ + K2 z- of (19) on the predictor's z (``e`` is not used)."""
+        z = np.asarray(self.z)
+        u = self.Kp[0] @ z + self.Kp[1] @ np.maximum(z, 0) + self.Kp[2] @ np.maximum(-z, 0)
+        return (float(u[0]), float(u[1]))
+
+    def ismc(self, e, s, dt: float) -> tuple[tuple[float, float], float]:
+        """u1 = -zeta s / ||s|| of (13) (zero at s = 0) with the gain zeta = gamma + F_max + A_max ||e|| of (14)."""
+        sn = math.hypot(s[0], s[1])
+        zeta = self.gamma + self.F_max + self.A_max * math.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2)
+        if sn == 0.0:
+            return (0.0, 0.0), zeta
+        return (-zeta * s[0] / sn, -zeta * s[1] / sn), zeta
+
+    def advance_predictor(self, u0, dt: float) -> None:
+        """One Euler step of (17): z' = A0c z + A1c z+ + A2c z- + Bc u0 (bounds summed over the vertices), z kept
+        within +-1e150 so that a diverging predictor stays finite."""
+        zz = np.asarray(self.z)
+        dz = self._A0c @ zz + self._A1c @ np.maximum(zz, 0) + self._A2c @ np.maximum(-zz, 0) + self._Bc @ np.asarray(u0)
+        self.z = np.clip(zz + dt * dz, -1e150, 1e150).tolist()
+
+    def _mpc_instant(self, e, reference) -> None:
+        """Problem 1 at an MPC instant; with an empty E_f (no MPC) constraint c) cannot be met: counted as an
+        infeasible call, state feedback instead."""
         if self.mpc is None:
-            # (22) gives an empty E_f (beta <= 0): constraint c) of Problem 1 cannot be met
+            c = self.counters
             c["mpc_calls"] += 1
             c["mpc_failures"] += 1
             self.mpc_status = MPC_STATUS_CODES["infeasible_empty_terminal_set"]
             self.mpc_solve_time = 0.0
             self.mode = FEEDBACK
             return
-        res = self.mpc.solve(e, reference) if self.corrected else self.mpc.solve(self.z)
-        c["mpc_calls"] += 1
-        c["mpc_solve_times"].append(res.solve_time_s)
-        self.mpc_solve_time = res.solve_time_s
-        if res.success:
-            self.mpc_status = MPC_STATUS_CODES["solved"]
-            self.u0_hold = res.u0
-            self.last_mpc_result = res
-        else:
-            c["mpc_failures"] += 1
-            self.mpc_status = MPC_STATUS_CODES["failed"]
-            self.mode = FEEDBACK
+        super()._mpc_instant(e, reference)
+
+    def _solve_mpc(self, e, reference) -> MPCResult:
+        """Problem 1 from the predictor's z."""
+        return self.mpc.solve(self.z)
+
+
+class CorrectedLaw(ControlLaw):
+    """The corrected law (variant ``corrected``), corrections 2-7 of the design notes, on the measured e.
+
+    Correction 2: e1 wrapped to (-pi, pi].  Correction 4: predictor bounds with the max over the vertices,
+    re-initialised from the measured e at each MPC instant (the predictor is a monitor here: the MPC and the
+    feedback use e).  Correction 5: u0 = K e from the polytopic LMI, V = e'Pe, E_f = {V <= 1}.  Correction 6: gain
+    from the previous step's commands with a boundary layer.  Correction 7: ``SlidingMPC`` on the sliding dynamics.
+    """
+
+    variants = ("corrected",)
+    wrap_heading = True
+
+    def __init__(self, design: Design):
+        super().__init__(design)
+        lim, ism = design.limits, design.ismc
+        self.d_max = float(lim["d_max"])
+        self.gamma = float(ism["gamma"])
+        self.phi_min = float(ism["boundary_layer_min"])
+        self.K = [list(map(float, r)) for r in design.lmi["K"]]
+        self.P = [list(map(float, r)) for r in design.lmi["P"]]
+        self._pred_rows = self._sparse_rows(self.A0, design.predictor["A_tilde"])
+        self.mpc = SlidingMPC(design.mpc, design.lmi["P"], lim)
+        self.reset()
+
+    def lyapunov(self, e) -> float:
+        """V = e'P e on the measured e (correction 5)."""
+        (p11, p12, p13), (_, p22, p23), (_, _, p33) = self.P
+        e1, e2, e3 = e
+        return p11 * e1 * e1 + p22 * e2 * e2 + p33 * e3 * e3 + 2.0 * (p12 * e1 * e2 + p13 * e1 * e3 + p23 * e2 * e3)
+
+    def feedback(self, e) -> tuple[float, float]:
+        """u0 = K e on the measured e (correction 5)."""
+        K = self.K
+        return (K[0][0] * e[0] + K[0][1] * e[1] + K[0][2] * e[2], K[1][0] * e[0] + K[1][1] * e[1] + K[1][2] * e[2])
+
+    def ismc(self, e, s, dt: float) -> tuple[tuple[float, float], float]:
+        """Correction 6: u1 = -zeta s / max(||s||, phi_min, zeta dt) with zeta = gamma + d_max ||(w, v)||
+        + (1 + d_max) |w| |e3| from the previous step's (v, w)."""
+        sn = math.hypot(s[0], s[1])
+        v, w = self.prev_command
+        zeta = self.gamma + self.d_max * math.hypot(w, v) + (1.0 + self.d_max) * abs(w) * abs(e[2])
+        den = max(sn, self.phi_min, zeta * dt)
+        return (-zeta * s[0] / den, -zeta * s[1] / den), zeta
+
+    @staticmethod
+    def _sparse_rows(A0, At) -> list:
+        """Per row i, the non-zero (j, a) of A0 and, for each vertex, of A~_j: the predictor's work list."""
+        rows = []
+        for i in range(3):
+            base = [(j, float(A0[i][j])) for j in range(3) if A0[i][j] != 0.0]
+            verts = [[(j, float(M[i][j])) for j in range(3) if M[i][j] != 0.0] for M in At]
+            rows.append((base, verts if any(verts) else []))
+        return rows
+
+    def advance_predictor(self, u0, dt: float) -> None:
+        """One Euler step of the interval predictor of correction 4: the A0 part bounded as in (17), the uncertain
+        part by the max (upper) and min (lower) over the vertices A~_j instead of their sum."""
+        z = self.z
+        lo, hi = z[:3], z[3:]
+        new = [0.0] * 6
+        for i, (base, verts) in enumerate(self._pred_rows):
+            up = sum(a * (hi[j] if a > 0 else lo[j]) for j, a in base)
+            dn = sum(a * (lo[j] if a > 0 else hi[j]) for j, a in base)
+            if verts:
+                up += max(sum(m * (hi[j] if m > 0 else lo[j]) for j, m in v) for v in verts)
+                dn += min(sum(m * (lo[j] if m > 0 else hi[j]) for j, m in v) for v in verts)
+            bu = u0[i] if i < 2 else 0.0
+            new[i] = lo[i] + dt * (dn + bu)
+            new[i + 3] = hi[i] + dt * (up + bu)
+        self.z = new
+
+    def _switching_instant(self, e, s, reference) -> bool:
+        """Correction 4 at t_i: restart the interval from the measured e, rows 1-2 widened by |s| + 2 phi_min (the
+        sliding error), then the switching test (18) on V = e'Pe."""
+        wid = [abs(s[0]) + 2.0 * self.phi_min, abs(s[1]) + 2.0 * self.phi_min, 0.0]
+        self.z = [e[i] - wid[i] for i in range(3)] + [e[i] + wid[i] for i in range(3)]
+        return super()._switching_instant(e, s, reference)
+
+    def _solve_mpc(self, e, reference) -> MPCResult:
+        """Correction 7 from the measured e and the current reference."""
+        return self.mpc.solve(e, reference)
+
+
+_LAWS = {variant: law for law in (PaperLaw, CorrectedLaw) for variant in law.variants}
+
+
+def _law_class(variant: str) -> type[ControlLaw]:
+    try:
+        return _LAWS[variant]
+    except KeyError:
+        raise ValueError(f"no law for the variant {variant!r}; expected one of {', '.join(_LAWS)}") from None
