@@ -1,4 +1,5 @@
-"""Tests of fmu_src/law.py: input checks, state save/restore, reset, actuator limits and the predictor inclusion."""
+"""Tests of fmu_src/law.py: the law class of each variant, input checks, state save/restore (fixed shape, JSON),
+reset, actuator limits and the predictor inclusion."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import numpy as np
 import pytest
 
 from fmu_src.design import VARIANTS, design
-from fmu_src.law import DIAGNOSTIC_NAMES, FEEDBACK, ControlLaw, LawInputError
+from fmu_src.law import DIAGNOSTIC_NAMES, FEEDBACK, ControlLaw, CorrectedLaw, LawInputError, PaperLaw
 from plant_model import UnicyclePlant
 
 _SOLVE_TIME = DIAGNOSTIC_NAMES.index("mpc_solve_time")  # wall-clock, the only non-deterministic output
@@ -42,6 +43,18 @@ def _run(law, plant, refs, k0, k1, dt):
         out.append(_outputs(v, w, diag))
         plant.step(t, dt, v, w)
     return out
+
+
+# ----------------------------------------------------------------------------------------------- law classes
+LAW_CLASS = {"paper": PaperLaw, "paper-published": PaperLaw, "corrected": CorrectedLaw}
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_each_variant_gets_its_law_class(designs, variant):
+    assert type(ControlLaw(designs[variant])) is LAW_CLASS[variant]
+    other = CorrectedLaw if LAW_CLASS[variant] is PaperLaw else PaperLaw
+    with pytest.raises(ValueError, match=rf"^{other.__name__} implements the variants .*, not '{variant}'"):
+        other(designs[variant])
 
 
 # ----------------------------------------------------------------------------------------------- bad inputs
@@ -123,6 +136,53 @@ def test_internal_state_round_trip_is_bit_identical(designs, scenario, ref_sampl
     assert _run(law, plant, ref_samples, 1000, 1200, dt) == first
 
 
+def _shape(x):
+    """The structure of a state: dicts and lists kept, scalars replaced by their type's name (plain types only)."""
+    if type(x) is dict:
+        return {k: _shape(v) for k, v in x.items()}
+    if type(x) is list:
+        return [_shape(v) for v in x]
+    assert type(x) in (float, int, bool, str), f"{type(x).__name__} in the state"
+    return type(x).__name__
+
+
+#: long enough to see MPC instants and feedback steps (the corrected variant leaves the MPC at about 3.6 s)
+SHAPE_RUN_S = {"paper": 0.3, "paper-published": 0.3, "corrected": 4.5}
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_internal_state_has_a_fixed_json_shape_and_round_trips(designs, scenario, variant):
+    """Same keys, list lengths and plain scalar types after 0 steps, at MPC instants and in feedback mode; JSON
+    without NaN; a JSON round trip into a new law restores the same state text."""
+    law, other = ControlLaw(designs[variant]), ControlLaw(designs[variant])
+    fresh = law.internal_state()
+    shape = _shape(fresh)
+    json.dumps(fresh, allow_nan=False)
+    ref = scenario.reference()
+    plant = UnicyclePlant(scenario.pose0, scenario.d1, scenario.d2)
+    dt = scenario.step_size
+    n_mpc = n_feedback = 0
+    prev_mode = None
+    for k in range(int(round(SHAPE_RUN_S[variant] / dt))):
+        t = k * dt
+        r = ref.sample(t)
+        v, w, diag = law.step(t, plant.pose, (r.x, r.y, r.theta, r.v, r.omega), dt)
+        plant.step(t, dt, v, w)
+        st = law.internal_state()
+        assert _shape(st) == shape, t
+        n_mpc += diag.mpc_solved_now
+        n_feedback += diag.mode == FEEDBACK
+        if diag.mpc_solved_now or diag.mode != prev_mode:
+            text = json.dumps(st, allow_nan=False)
+            other.restore_internal_state(json.loads(text))
+            assert json.dumps(other.internal_state(), allow_nan=False) == text, t
+        prev_mode = diag.mode
+    assert n_mpc > 0 and n_feedback > 0
+    assert len(law.solve_times) == (law.counters["mpc_calls"] if law.mpc is not None else 0)
+    if variant == "corrected":
+        assert law.counters["mpc_calls"] > law.counters["mpc_failures"] == 0  # solved, warm-started MPC states
+
+
 def test_round_trip_covers_mpc_solves(designs, scenario, ref_samples):
     """The 200 replayed steps of the corrected variant include warm-started MPC solves (t = 1.00 .. 1.15 s)."""
     dt = scenario.step_size
@@ -145,6 +205,7 @@ def test_reset_equals_fresh(designs, scenario, ref_samples, variant):
     assert json.dumps(used.internal_state()) != fresh_state
     used.reset()
     assert json.dumps(used.internal_state()) == fresh_state
+    assert used.solve_times == []
     a = _run(fresh, UnicyclePlant(scenario.pose0, scenario.d1, scenario.d2), ref_samples, 0, 300, dt)
     b = _run(used, UnicyclePlant(scenario.pose0, scenario.d1, scenario.d2), ref_samples, 0, 300, dt)
     assert a == b
@@ -172,6 +233,7 @@ def test_commands_within_actuator_sets_in_closed_loop(designs, scenario, ref_sam
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_commands_within_actuator_sets_on_random_inputs(designs, scenario, variant):
     law = ControlLaw(designs[variant])
+    shape = _shape(law.internal_state())
     rng = np.random.default_rng(2024)
     (vlo, vhi), (wlo, whi) = scenario.v_set, scenario.omega_set
     dt = 1e-3
@@ -181,6 +243,7 @@ def test_commands_within_actuator_sets_on_random_inputs(designs, scenario, varia
         v, w, diag = law.step(k * dt, pose, ref, dt)
         assert vlo <= v <= vhi and wlo <= w <= whi
         assert diag.saturated_v == (not vlo <= ref[3] * math.cos(diag.e[0]) - (diag.u0[1] + diag.u1[1]) <= vhi)
+    assert _shape(law.internal_state()) == shape  # numpy inputs leave no numpy scalars in the state
 
 
 # ----------------------------------------------------------------------------------------------- predictor
