@@ -551,3 +551,251 @@ def test_status_after_reset_and_after_an_error(dummy_fmu_dir):
         a.init(u=1.0)
         assert a.step_raw(0.0, DT) == 0
     a.free()
+
+
+# ----------------------------------------------------- state format and hostile calls
+HEADER = 52  # magic (8), format (4), payload length (8), SHA-256 (32)
+
+
+def _frame(payload: bytes, *, magic=b"UCFMUST\0", version=1, length=None, digest=None) -> bytes:
+    """A blob in the documented layout (written here from the layout, not by the product's encoder)."""
+    import hashlib
+    import struct
+
+    return struct.pack("<8sIQ32s", magic, version, len(payload) if length is None else length,
+                       hashlib.sha256(payload).digest() if digest is None else digest) + payload
+
+
+def _serialize(inst: "Instance", state) -> bytes:
+    return bytes(inst.fmu.serializeFMUstate(state))
+
+
+def _deserialize_raw(inst: "Instance", blob: bytes, size: int | None = None):
+    """(status, handle) of fmi2DeSerializeFMUstate on ``blob``."""
+    handle = ctypes.c_void_p()
+    buf = ctypes.create_string_buffer(blob, max(len(blob), 1))
+    status = inst.fmu.dll.fmi2DeSerializeFMUstate(inst.c, buf, ctypes.c_size_t(len(blob) if size is None else size),
+                                                 ctypes.byref(handle))
+    return status, handle
+
+
+def test_serialized_state_follows_the_documented_layout(dummy_fmu_dir):
+    import hashlib
+    import struct
+
+    a = Instance(dummy_fmu_dir).init(u=1.0)
+    a.run(25, 1.0, 0.5)
+    blob = _serialize(a, a.fmu.getFMUstate())
+    magic, version, length, digest = struct.unpack_from("<8sIQ32s", blob)
+    assert (magic, version, length) == (b"UCFMUST\0", 1, len(blob) - HEADER)
+    assert digest == hashlib.sha256(blob[HEADER:]).digest()
+    payload = json.loads(blob[HEADER:].decode("utf-8"))
+    assert payload["model"] == "DummyModel" and payload["guid"] == a.md.guid
+    assert payload["phase"] == "step" and payload["time"] == pytest.approx(25 * DT, abs=1e-15)
+    assert set(payload["variables"]) == {v.name for v in a.md.modelVariables}
+    assert payload["variables"]["n"] == 25
+    assert set(payload["internal"]) == {"x", "acc"} and len(payload["internal"]["x"]) == 1
+    assert b"pickle" not in blob and blob[HEADER:HEADER + 1] == b"{"
+    a.free()
+
+
+def _tampered(blob: bytes, change) -> bytes:
+    """``blob`` with its JSON payload changed by ``change(payload)`` and a correct frame around it."""
+    payload = json.loads(blob[HEADER:])
+    change(payload)
+    return _frame(json.dumps(payload).encode())
+
+
+def _bad_blobs(good: bytes, other_model: bytes) -> dict:
+    import pickle
+
+    import numpy
+
+    payload = good[HEADER:]
+    flipped = bytearray(good)
+    flipped[HEADER + len(payload) // 2] ^= 0x10
+    return {
+        "empty": b"",
+        "random bytes": bytes(range(256)) * 3,
+        "old pickle format": pickle.dumps({"format": 1, "model": "DummyModel"}, protocol=4),
+        "numpy pickle": pickle.dumps(numpy.zeros(3)),
+        "truncated header": good[:30],
+        "truncated payload": good[:-1],
+        "trailing bytes": good + b"\0",
+        "bit flip in the payload": bytes(flipped),
+        "bit flip in the checksum": good[:20] + bytes([good[20] ^ 1]) + good[21:],
+        "wrong magic": _frame(payload, magic=b"PICKLE!\0"),
+        "future format": _frame(payload, version=2),
+        "length beyond the limit": _frame(payload, length=1 << 40),
+        "other model": other_model,
+        "other GUID": _tampered(good, lambda p: p.update(guid="{00000000-0000-0000-0000-000000000000}")),
+        "not JSON": _frame(b"\x80\x04K\x01."),
+        "JSON NaN": _frame(payload.replace(b'"acc":', b'"acc":NaN,"zz":', 1)),
+        "duplicate key": _frame(payload.replace(b'{"model":', b'{"model":"X","model":', 1)),
+        "overflowing number": _tampered(good, lambda p: p["internal"].update(acc=1e308 * 10)),
+        "string for a Real": _tampered(good, lambda p: p["variables"].update(y="0.5")),
+        "float for an Integer": _tampered(good, lambda p: p["variables"].update(n=2.5)),
+        "64-bit Integer": _tampered(good, lambda p: p["variables"].update(n=2 ** 40)),
+        "input out of range": _tampered(good, lambda p: p["variables"].update(k=-1.0)),
+        "internal list too long": _tampered(good, lambda p: p["internal"].update(x=[0.0, 1.0])),
+        "internal extra key": _tampered(good, lambda p: p["internal"].update(pointer=140000000000)),
+        "internal missing": _tampered(good, lambda p: p.update(internal=None)),
+        "unknown phase": _tampered(good, lambda p: p.update(phase="hacked")),
+        "missing variable": _tampered(good, lambda p: p["variables"].pop("u")),
+        "deep nesting": _frame(b"[" * 100000 + b"]" * 100000),
+    }
+
+
+def test_bad_state_blobs_are_refused_and_leave_the_instance_unchanged(dummy_fmu_dir):
+    """Foreign, truncated, bit-flipped, oversized, other-model or tampered blobs: fmi2Error with a message, never a
+    crash, and the instance goes on exactly as a twin that never saw them."""
+    # fmpy's logger proxy keeps one logger per process, the last one made: make ``a`` last to read its messages
+    twin, a = Instance(dummy_fmu_dir, "twin").init(u=1.0), Instance(dummy_fmu_dir, "a").init(u=1.0)
+    a.run(40, 1.0, 0.5), twin.run(40, 1.0, 0.5)
+    good = _serialize(a, a.fmu.getFMUstate())
+    other = _tampered(good, lambda p: p.update(model="UnicyclePlant"))
+    for name, blob in _bad_blobs(good, other).items():
+        a.messages.clear()
+        status, handle = _deserialize_raw(a, blob)
+        if status == 0:  # frame and model were fine: the instance check must refuse it
+            status = a.fmu.dll.fmi2SetFMUstate(a.c, handle)
+            a.fmu.freeFMUstate(handle)
+        assert status == 3, name
+        assert any(s == 3 and "state refused" in m for s, m in a.messages), (name, a.messages)
+        assert np.array_equal(a.run(3, 1.0, 0.5), twin.run(3, 1.0, 0.5)), name
+    a.free()
+    twin.free()
+
+
+def test_a_refused_parameter_in_a_state_is_rolled_back(dummy_fmu_dir):
+    """A state whose parameters fail the model's own check (k > 1000) is refused after the run-time objects were
+    rebuilt for it; the instance is rolled back and keeps stepping as before."""
+    twin, a = Instance(dummy_fmu_dir, "twin").init(u=1.0), Instance(dummy_fmu_dir, "a").init(u=1.0)
+    a.run(10), twin.run(10)
+    blob = _tampered(_serialize(a, a.fmu.getFMUstate()), lambda p: p["variables"].update(k=5000.0))
+    status, handle = _deserialize_raw(a, blob)
+    assert status == 0
+    assert a.fmu.dll.fmi2SetFMUstate(a.c, handle) == 3
+    assert any("must be <= 1000" in m for _, m in a.messages)
+    assert np.array_equal(a.run(5), twin.run(5))
+    a.free()
+    twin.free()
+
+
+def test_state_handles_the_fmu_did_not_give_are_refused(dummy_fmu_dir):
+    a = Instance(dummy_fmu_dir).init(u=1.0)
+    dll, c = a.fmu.dll, a.c
+    bogus = ctypes.c_void_p(0x1234)
+    assert dll.fmi2SetFMUstate(c, bogus) == 3
+    state = a.fmu.getFMUstate()
+    handle = ctypes.c_void_p(state.value)
+    assert dll.fmi2FreeFMUstate(c, ctypes.byref(handle)) == 0 and handle.value is None
+    again = ctypes.c_void_p(state.value)
+    assert dll.fmi2FreeFMUstate(c, ctypes.byref(again)) == 3  # double free
+    assert dll.fmi2SetFMUstate(c, ctypes.c_void_p(state.value)) == 3  # use after free
+    state = a.fmu.getFMUstate()
+    size = ctypes.c_size_t()
+    assert dll.fmi2SerializedFMUstateSize(c, state, ctypes.byref(size)) == 0 and size.value > HEADER
+    small = ctypes.create_string_buffer(size.value - 1)
+    assert dll.fmi2SerializeFMUstate(c, state, small, ctypes.c_size_t(size.value - 1)) == 3
+    big = ctypes.create_string_buffer(size.value + 100)
+    assert dll.fmi2SerializeFMUstate(c, state, big, ctypes.c_size_t(size.value + 100)) == 0
+    out = ctypes.c_void_p()
+    assert dll.fmi2DeSerializeFMUstate(c, None, ctypes.c_size_t(64), ctypes.byref(out)) == 3
+    assert dll.fmi2DeSerializeFMUstate(c, big, ctypes.c_size_t(1 << 40), ctypes.byref(out)) == 3
+    assert any("more than a state of this FMU may take" in m for _, m in a.messages)
+    assert a.run(2).shape == (2, 4)  # still working
+    a.free()
+
+
+def test_calls_on_a_freed_or_unknown_instance_are_errors(dummy_fmu_dir):
+    a = Instance(dummy_fmu_dir).init(u=1.0)
+    dll, c = a.fmu.dll, a.c
+    a.free()
+    out = (fmi2Real * 1)()
+    for status in (dll.fmi2DoStep(c, fmi2Real(0.0), fmi2Real(DT), 1),
+                   dll.fmi2GetReal(c, (fmi2ValueReference * 1)(Y), ctypes.c_size_t(1), out),
+                   dll.fmi2DoStep(ctypes.c_void_p(0xdead), fmi2Real(0.0), fmi2Real(DT), 1),
+                   dll.fmi2Reset(c)):
+        assert status == 3
+    dll.fmi2FreeInstance(c)  # a second free is ignored
+
+
+@pytest.mark.parametrize("vr", [2147483000, 2147483001, 2147483002, 4294967295, 12345])
+def test_unlisted_value_references_are_errors(dummy_fmu_dir, vr):
+    a = Instance(dummy_fmu_dir).init(u=1.0)
+    dll, c = a.fmu.dll, a.c
+    ints, strs = (ctypes.c_int * 1)(1), (ctypes.c_char_p * 1)(b"1")
+    refs = (fmi2ValueReference * 1)(vr)
+    assert dll.fmi2GetInteger(c, refs, ctypes.c_size_t(1), ints) == 3
+    assert dll.fmi2SetInteger(c, refs, ctypes.c_size_t(1), ints) == 3
+    assert dll.fmi2GetString(c, refs, ctypes.c_size_t(1), strs) == 3
+    assert dll.fmi2SetString(c, refs, ctypes.c_size_t(1), strs) == 3
+    assert any(f"value reference {vr}" in m for _, m in a.messages)
+    # the shim refuses its hidden references before they reach the instance, which keeps working; an unknown
+    # reference reaches it and puts it in its error state, left by fmi2Reset
+    assert a.step_raw(0.0, DT) == (0 if vr >= 2147483000 else 3)
+    assert a.fmu.dll.fmi2Reset(a.c) == 0
+    assert a.init(u=1.0).run(3).shape == (3, 4)
+    a.free()
+
+
+def test_null_arrays_and_bad_strings_are_errors(dummy_fmu_dir):
+    a = Instance(dummy_fmu_dir).init(u=1.0)
+    dll, c = a.fmu.dll, a.c
+    refs = (fmi2ValueReference * 1)(Y)
+    assert dll.fmi2GetReal(c, None, ctypes.c_size_t(1), (fmi2Real * 1)()) == 3
+    assert dll.fmi2GetReal(c, refs, ctypes.c_size_t(1), None) == 3
+    for text in (None, b"\xff\xfe", b"\xed\xa0\x80", b"\xc0\xaf"):  # NULL, invalid, a surrogate, overlong
+        assert dll.fmi2SetString(c, refs, ctypes.c_size_t(1), (ctypes.c_char_p * 1)(text)) == 3, text
+    assert any("not valid UTF-8" in m for _, m in a.messages)
+    assert dll.fmi2GetDirectionalDerivative(c, refs, ctypes.c_size_t(1), refs, ctypes.c_size_t(1), None, None) == 3
+    assert a.run(2).shape == (2, 4)
+    a.free()
+
+
+def test_instantiate_refuses_incomplete_callbacks(dummy_fmu_dir):
+    from fmpy.fmi2 import fmi2CallbackFunctions
+
+    md = read_model_description(str(dummy_fmu_dir))
+    lib = ctypes.CDLL(str(dummy_fmu_dir / "binaries" / "linux64" / "DummyModel.so"))
+    lib.fmi2Instantiate.restype = ctypes.c_void_p
+    messages = []
+    good = fmi2_callbacks(lambda env, name, status, cat, msg: messages.append(msg.decode()))
+    partial = fmi2CallbackFunctions()
+    partial.logger = good.logger
+    resources = (dummy_fmu_dir / "resources").as_uri().encode()
+    assert lib.fmi2Instantiate(b"x", 1, md.guid.encode(), resources, ctypes.byref(partial), 0, 0) is None
+    assert lib.fmi2Instantiate(None, 1, md.guid.encode(), resources, ctypes.byref(good), 0, 0) is None
+    assert lib.fmi2Instantiate(b"x", 1, md.guid.encode(), None, ctypes.byref(good), 0, 0) is None
+    assert messages == ["allocateMemory and freeMemory callbacks are required",
+                        "instanceName must be a non-empty string", "fmuResourceLocation is required"]
+
+
+RAW_INNER_HOST = r"""
+import ctypes, json, sys
+from pathlib import Path
+sys.path.insert(0, sys.argv[2])
+from conftest import fmi2_callbacks
+fmu = Path(sys.argv[1])
+guid = next(l for l in (fmu / "modelDescription.xml").read_text().split() if l.startswith('guid=')).split('"')[1]
+lib = ctypes.CDLL(str(fmu / "binaries" / "linux64" / "DummyModel_pythonfmu.so"))
+lib.fmi2Instantiate.restype = ctypes.c_void_p
+cb = fmi2_callbacks(lambda *a: None)
+c = ctypes.c_void_p(lib.fmi2Instantiate(b"raw", 1, guid.encode(), (fmu / "resources").as_uri().encode(),
+                                        ctypes.byref(cb), 0, 0))
+target = ctypes.c_int(12345)
+value = (ctypes.c_char_p * 1)(str(ctypes.addressof(target)).encode())
+lib.fmi2SetString(c, (ctypes.c_uint * 1)(2147483002), ctypes.c_size_t(1), value)
+lib.fmi2SetReal(c, (ctypes.c_uint * 1)(2), ctypes.c_size_t(1), (ctypes.c_double * 1)(float("nan")))
+print(json.dumps({"target": target.value}))
+"""
+
+
+def test_no_value_is_taken_for_an_address_even_by_the_raw_pythonfmu_binary(dummy_fmu_dir):
+    """The reproduction of the defect: through pythonfmu's binary directly (no shim), fmi2SetString on the
+    hidden cell reference with the address of a C int, then an error: the int must stay untouched."""
+    proc = subprocess.run([sys.executable, "-c", RAW_INNER_HOST, str(dummy_fmu_dir), str(TESTS)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout.splitlines()[-1]) == {"target": 12345}

@@ -169,7 +169,7 @@ def _resource_name(name: str) -> str:
 
 def _guid(xml_without_guid: bytes, files: Mapping[str, bytes]) -> str:
     h = hashlib.sha256()
-    for part in (b"pythonfmu", _pythonfmu_version().encode(), b"shim", shim.SHIM_SOURCE.encode(),
+    for part in (b"pythonfmu", _pythonfmu_version().encode(), b"shim", shim.source_bytes(),
                  b"modelDescription", xml_without_guid):
         h.update(len(part).to_bytes(8, "little") + part)
     for name in sorted(files):

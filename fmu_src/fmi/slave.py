@@ -37,16 +37,26 @@ general code (which reports every error) for anything unusual.  Hooks:
 ``model_step(t, dt)``
     Advance from ``t`` to ``t + dt`` and set the outputs.
 ``internal_state() -> dict`` / ``restore_internal_state(dict)``
-    All state that is not a registered variable, as picklable plain data.
+    All state that is not a registered variable, as plain JSON data of a
+    fixed shape (tables, lists of fixed length, numbers, strings, booleans).
 ``teardown()``
     Optional: release run-time objects explicitly (fmi2FreeInstance/Reset).
 
 No ``reset()`` hook is needed: on ``fmi2Reset`` pythonfmu's wrapper
 constructs a new instance of the class (after the shim made the old one drop
 its run-time objects), so a run after a reset equals a fresh instance.
-``fmi2GetFMUstate`` captures time, phase, every registered variable and
-``internal_state()`` (deep-copied); serialisation uses pickle restricted to
-plain data and numpy arrays on load.
+
+FMU state.  ``fmi2GetFMUstate`` captures phase, times, every registered
+variable and ``internal_state()`` in the format of :mod:`.state` (a
+versioned, checksummed JSON document naming the model and its GUID); the
+handle is that blob, so serialising it is a copy and every way back in
+(``fmi2SetFMUstate`` of a handle or of a deserialised blob) goes through the
+same strict check: frame, checksum, model, GUID, each variable's type and
+range, the parameters through the model's own checks, and the internal state
+against the live instance's own as a template.  Nothing is applied before
+the check passes, and a failure while applying rolls the instance back: a
+refused state gives ``fmi2Error`` with the reason and leaves the instance as
+it was.
 
 Error semantics.  A Python exception that escapes into pythonfmu 0.7.0's C++
 wrapper is reported as ``fmi2Fatal`` with the text "unknown error", and
@@ -56,32 +66,34 @@ lets an exception escape: every problem is logged (``self.log``, delivered
 to the host's logger callback by the wrapper after the call) and recorded
 as a *pending status*.  The C shim that build.py puts in front of the
 pythonfmu binary reads it after every call and returns it to the host, so
-that e.g. ``fmi2SetReal`` with NaN returns ``fmi2Error``: the shim hands
-each instance a C ``int`` (hidden String :data:`STATUS_CELL_VR`) in which
-the pending status is kept, and otherwise asks through the hidden Integer
-:data:`STATUS_VR`.  After an error the instance
-refuses ``fmi2DoStep`` until ``fmi2SetFMUstate`` or ``fmi2Reset``.  Run in
-a pythonfmu binary without the shim, the same model still never crashes:
+that e.g. ``fmi2SetReal`` with NaN returns ``fmi2Error``.  Each instance
+owns a C ``int`` (an ``array('i')``) in which it keeps the pending status
+once the shim has read its address through the read-only hidden String
+:data:`STATUS_CELL_VR`; until then (and for the static state hooks) the
+shim asks through the hidden Integer :data:`STATUS_VR`.  No value a host
+sets is ever taken for an address.  After an error the instance refuses
+``fmi2DoStep`` until ``fmi2SetFMUstate`` or ``fmi2Reset``.  Run in a
+pythonfmu binary without the shim, the same model still never crashes:
 errors then surface as ``fmi2Discard`` from the next ``fmi2DoStep``.
 """
 from __future__ import annotations
 
-import copy
 import gc
-import io
 import json
 import math
 import operator
-import pickle
 import sys
 import threading
 import traceback
+from array import array
 from pathlib import Path
 from typing import Any, Dict, List, NamedTuple, Optional, Sequence
 
 from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 from pythonfmu.variables import Boolean, Integer, Real, String
+
+from . import state
 
 __all__ = [
     "BaseSlave",
@@ -90,8 +102,8 @@ __all__ = [
     "CONTROL_VR",
     "CONTROL_RELEASE",
     "STATUS_CELL_VR",
+    "HIDDEN_VR_MIN",
     "PARAMETERS_FILE",
-    "STATE_FORMAT",
 ]
 
 #: Hidden Integer value reference: reading it returns (and clears) the
@@ -100,13 +112,14 @@ STATUS_VR = 2147483000
 #: Hidden Integer value reference: writing CONTROL_RELEASE drops run-time objects.
 CONTROL_VR = 2147483001
 CONTROL_RELEASE = 1
-#: Hidden String value reference: the shim passes the address of its per-instance status cell (a C ``int``,
-#: decimal text); the instance then keeps its pending status there, and the shim reads it without a call.
+#: Hidden String value reference, read-only: the address (decimal text) of the C ``int`` that this instance owns
+#: and keeps its pending status in, so that the shim reads the status without a call into Python.  The
+#: instance never takes an address from anyone: writing this reference is refused like any unknown one.
 STATUS_CELL_VR = 2147483002
+#: Value references from here up are the shim's own; the shim refuses them in every call a host makes.
+HIDDEN_VR_MIN = 2147483000
 #: Resource file with start values that override the table (written by build_fmu).
 PARAMETERS_FILE = "fmu_parameters.json"
-#: Version tag of the FMU-state dictionary.
-STATE_FORMAT = 1
 
 _ATTR_NAMES: Dict[str, str] = {}
 _INF = math.inf
@@ -116,6 +129,7 @@ _CAUSALITIES = {"parameter", "calculatedParameter", "input", "output", "local"}
 _VARIABILITIES = {"constant", "fixed", "tunable", "discrete", "continuous"}
 _TYPES = {"Real": (Real, float), "Integer": (Integer, int), "Boolean": (Boolean, bool), "String": (String, str)}
 _DEFAULTS = {"Real": 0.0, "Integer": 0, "Boolean": False, "String": ""}
+_PHASES = ("instantiated", "initialization", "step", "terminated", "error")
 
 
 class Var(NamedTuple):
@@ -264,28 +278,6 @@ def _tuple_getter(keys: Sequence[str]):
     return lambda d: ()
 
 
-class _StateUnpickler(pickle.Unpickler):
-    """Unpickler that only accepts plain data and numpy arrays."""
-
-    _ALLOWED = {
-        ("builtins", "complex"),
-        ("collections", "OrderedDict"),
-        ("numpy", "ndarray"),
-        ("numpy", "dtype"),
-        ("numpy.core.multiarray", "_reconstruct"),
-        ("numpy.core.multiarray", "scalar"),
-        ("numpy._core.multiarray", "_reconstruct"),
-        ("numpy._core.multiarray", "scalar"),
-        ("numpy._core.numeric", "_frombuffer"),
-        ("numpy.core.numeric", "_frombuffer"),
-    }
-
-    def find_class(self, module: str, name: str) -> Any:
-        if (module, name) in self._ALLOWED:
-            return super().find_class(module, name)
-        raise pickle.UnpicklingError(f"FMU state may not contain {module}.{name}")
-
-
 class BaseSlave(Fmi2Slave):
     """Base class of all project FMUs (see the module docstring).
 
@@ -311,7 +303,11 @@ class BaseSlave(Fmi2Slave):
         self._table: Dict[str, Var] = {}
         self._by_vr: Dict[int, Var] = {}
         self._pending = Fmi2Status.ok
-        self._status_cell = None  # ctypes.c_int of the shim, once attached (then it holds the pending status)
+        #: the pending status lives in this C int once the shim has asked for its address (see STATUS_CELL_VR)
+        self._cell = array("i", [0])
+        self._status_cell = None  # self._cell once handed out
+        self._guid: Optional[str] = None
+        self._setup_parameters: tuple = ()
         self._phase = "instantiated"  # -> initialization -> step (-> error)
         self._time: Optional[float] = None
         self._start_time = 0.0
@@ -387,7 +383,7 @@ class BaseSlave(Fmi2Slave):
         raise NotImplementedError
 
     def internal_state(self) -> Dict[str, Any]:
-        """Return all non-variable state as picklable plain data (override)."""
+        """Return all non-variable state as plain JSON data of a fixed shape (override)."""
         return {}
 
     def restore_internal_state(self, state: Dict[str, Any]) -> None:
@@ -397,16 +393,18 @@ class BaseSlave(Fmi2Slave):
         """Release run-time objects explicitly (override if needed)."""
 
     # --------------------------------------------------------- error handling
-    def report(self, status: Fmi2Status, message: str) -> None:
-        """Log ``message`` to the host and raise the pending status to ``status``."""
+    def report(self, status: Fmi2Status, message: str, *, keep_phase: bool = False) -> None:
+        """Log ``message`` to the host and raise the pending status to ``status``; an error puts the instance in
+        its error phase (fmi2DoStep refused until fmi2SetFMUstate or fmi2Reset) unless ``keep_phase``: the call
+        was refused without touching the instance."""
         self.log(message, status)
         cell = self._status_cell
         if cell is None:
             if status > self._pending:
                 self._pending = Fmi2Status(status)
-        elif status > cell.value:
-            cell.value = int(status)
-        if status >= Fmi2Status.error:
+        elif status > cell[0]:
+            cell[0] = int(status)
+        if status >= Fmi2Status.error and not keep_phase:
             self._phase = "error"
 
     def _exception(self, where: str, exc: BaseException) -> None:
@@ -458,7 +456,24 @@ class BaseSlave(Fmi2Slave):
         before = set(self.__dict__)
         self.setup()
         self._runtime_attrs = sorted(set(self.__dict__) - before)
+        self._setup_parameters = self._parameter_values()
         self._set_up = True
+
+    def _parameter_values(self) -> tuple:
+        """The values of all parameters, which the run-time objects were (or would be) built from."""
+        return tuple(getattr(self, v.attr) for v in self.VARIABLES if v.causality == "parameter")
+
+    def _drop_runtime(self) -> None:
+        """Tear the run-time objects down: the instance is as before ``setup()``."""
+        if not self._set_up:
+            return
+        try:
+            self.teardown()
+        finally:
+            for attr in self._runtime_attrs:
+                self.__dict__.pop(attr, None)
+            self._runtime_attrs = []
+            self._set_up = False
 
     def _check_parameter_ranges(self) -> None:
         for var in self.VARIABLES:
@@ -566,14 +581,10 @@ class BaseSlave(Fmi2Slave):
     def _release(self) -> None:
         """Drop run-time objects (called by the shim at fmi2FreeInstance/fmi2Reset)."""
         try:
-            self.teardown()
+            self._drop_runtime()
         except Exception as exc:  # noqa: BLE001
             self._exception("teardown", exc)
-        for attr in self._runtime_attrs:
-            self.__dict__.pop(attr, None)
-        self._runtime_attrs = []
-        self._set_up = False
-        # The shim frees the cell with the instance; errors from now on only go to the log.
+        # The shim stops reading the cell now; the status query keeps working.
         self._status_cell = None
         # Break the instance <-> getter-closure cycles so that the instance is
         # freed by reference counting when the wrapper drops it.
@@ -607,37 +618,28 @@ class BaseSlave(Fmi2Slave):
     def _take_status(self) -> int:
         """The pending status (after reporting parked messages); clears it."""
         if getattr(_parked, "messages", None):
-            for message in _drain_parked():
-                self.report(Fmi2Status.error, message)
+            for message in _drain_parked():  # refusals of the static state hooks: the instance is untouched
+                self.report(Fmi2Status.error, message, keep_phase=True)
         cell = self._status_cell
         if cell is None:
             status = int(self._pending)
             self._pending = Fmi2Status.ok
         else:
-            status, cell.value = cell.value, 0
+            status, cell[0] = cell[0], 0
         return status
 
     def _clear_status(self) -> None:
         if self._status_cell is not None:
-            self._status_cell.value = 0
+            self._status_cell[0] = 0
         self._pending = Fmi2Status.ok
 
-    def _attach_status_cell(self, text: Any) -> None:
-        """Keep the pending status in the shim's cell at address ``text`` (once, before any status is pending);
-        on any doubt stay with the status query."""
-        if self._status_cell is not None or self._pending != Fmi2Status.ok or self._phase != "instantiated":
-            return
-        try:
-            import ctypes
-
-            address = int(str(text), 10)
-            if address <= 0:
-                return
-            cell = ctypes.c_int.from_address(address)
-            cell.value = 0
-        except Exception:  # noqa: BLE001 - no ctypes or bad text: the status query keeps working
-            return
-        self._status_cell = cell
+    def _hand_out_status_cell(self) -> str:
+        """The address of this instance's status cell, for the shim (only before initialisation, and only while
+        no status is pending); from then on the pending status is kept in the cell."""
+        if self._phase != "instantiated" or self._pending != Fmi2Status.ok:
+            return ""
+        self._status_cell = self._cell
+        return str(self._cell.buffer_info()[0])
 
     def get_real(self, vrs):
         try:
@@ -663,6 +665,8 @@ class BaseSlave(Fmi2Slave):
             return self._get(vrs, "Boolean", bool)
 
     def get_string(self, vrs):
+        if len(vrs) == 1 and vrs[0] == STATUS_CELL_VR:
+            return [self._hand_out_status_cell()]
         return self._get(vrs, "String", str)
 
     # ------------------------------------------------------------- setters
@@ -726,80 +730,133 @@ class BaseSlave(Fmi2Slave):
         self._set(vrs, values, "Boolean")
 
     def set_string(self, vrs, values):
-        if len(vrs) == 1 and vrs[0] == STATUS_CELL_VR:
-            self._attach_status_cell(values[0])
-            return
         self._set(vrs, values, "String")
 
     # --------------------------------------------------------- FMU state
-    def _get_fmu_state(self) -> Dict[str, Any]:
+    # The state handle given to the host is the serialised blob itself (bytes, see ``fmu_src.fmi.state``): one
+    # format for fmi2GetFMUstate and fmi2SerializeFMUstate, one strict check on every way back in.
+    def _state_payload(self) -> Dict[str, Any]:
+        """Everything that makes up the instance's state, as plain JSON data (see :mod:`.state`)."""
+        return {
+            "model": type(self).__name__,
+            "guid": self._own_guid(),
+            "phase": self._phase,
+            "time": self._time,
+            "start_time": self._start_time,
+            "stop_time": self._stop_time,
+            "variables": {v.name: getattr(self, v.attr) for v in self.VARIABLES},
+            "internal": state.plain(self.internal_state(), "internal_state()") if self._set_up else None,
+        }
+
+    def _own_guid(self) -> str:
+        """The GUID of the modelDescription.xml beside ``resources`` ("" when there is none, e.g. at build time)."""
+        if self._guid is None:
+            self._guid = state.read_guid(self.resources)
+        return self._guid
+
+    def _get_fmu_state(self) -> Any:
         try:
-            state = {
-                "format": STATE_FORMAT,
-                "model": type(self).__name__,
-                "phase": self._phase,
-                "time": self._time,
-                "start_time": self._start_time,
-                "stop_time": self._stop_time,
-                "variables": {v.name: getattr(self, v.attr) for v in self.VARIABLES},
-                "internal": self.internal_state() if self._set_up else None,
-            }
-            # The wrapper keeps this object as the state handle: detach it from
-            # the live model so later steps cannot mutate it.
-            state = copy.deepcopy(state)
-            try:
-                pickle.dumps(state, protocol=4)
-            except Exception as exc:  # noqa: BLE001
-                raise TypeError(f"internal_state() must return picklable plain data: {exc}") from exc
-            return state
+            return state.encode(self._state_payload())
         except Exception as exc:  # noqa: BLE001
             self._exception("fmi2GetFMUstate", exc)
-            return {"format": None}
-
-    def _set_fmu_state(self, state: Dict[str, Any]):
-        try:
-            if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
-                self.report(Fmi2Status.error, "fmi2SetFMUstate: not a valid FMU state of this model")
-                return
-            if state.get("model") != type(self).__name__:
-                self.report(Fmi2Status.error,
-                            f"fmi2SetFMUstate: state belongs to model {state.get('model')!r}, "
-                            f"not {type(self).__name__!r}")
-                return
-            state = copy.deepcopy(state)
-            for var in self.VARIABLES:
-                if var.name in state["variables"]:
-                    setattr(self, var.attr, state["variables"][var.name])
-            self._time = state["time"]
-            self._start_time = state["start_time"]
-            self._stop_time = state["stop_time"]
-            self._phase = state["phase"] if state["phase"] != "error" else "step"
-            if state["internal"] is not None:
-                if not self._set_up:
-                    self._do_setup()
-                self.restore_internal_state(state["internal"])
-            self._clear_status()
-        except Exception as exc:  # noqa: BLE001
-            self._exception("fmi2SetFMUstate", exc)
-
-    # pythonfmu calls these two on the *class*, so they are static; a failure is
-    # parked in a thread-local and reported by the status query that the shim
-    # makes right after the call, on the same thread.
-    @staticmethod
-    def _fmu_state_to_bytes(state: Dict[str, Any]) -> bytes:
-        try:
-            return pickle.dumps(state, protocol=4)
-        except Exception as exc:  # noqa: BLE001 - checked in _get_fmu_state already
-            _park(f"fmi2SerializeFMUstate: {type(exc).__name__}: {exc}")
             return b""
 
-    @staticmethod
-    def _fmu_state_from_bytes(data: bytes) -> Dict[str, Any]:
+    def _set_fmu_state(self, blob: Any) -> None:
+        """Restore a state, all or nothing: the blob is decoded and checked (frame, checksum, model, GUID,
+        every variable's type and range, the internal state against the live instance's own as a template)
+        before it is applied, and a failure while applying rolls the instance back to where it was."""
         try:
-            state = _StateUnpickler(io.BytesIO(bytes(data))).load()
-            if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
-                raise ValueError("not an FMU state written by fmu_src.fmi")
-            return state
+            payload = state.decode(blob, type(self).__name__)
+            problem = self._state_problem(payload)
+        except state.StateError as exc:
+            problem = str(exc)
         except Exception as exc:  # noqa: BLE001
-            _park(f"fmi2DeSerializeFMUstate: invalid serialized state: {type(exc).__name__}: {exc}")
-            return {"format": None}
+            problem = f"{type(exc).__name__}: {exc}"
+        if problem:
+            self._refuse_state(problem)
+            return
+        saved = self._state_payload()
+        try:
+            self._apply_state(payload)
+            self._clear_status()
+        except Exception as exc:  # noqa: BLE001
+            message = f"{type(exc).__name__}: {exc}"
+            try:
+                self._apply_state(saved)
+            except Exception as again:  # noqa: BLE001
+                self.report(Fmi2Status.error, f"fmi2SetFMUstate: {message}; rolling back failed too: "
+                                              f"{type(again).__name__}: {again}")
+                return
+            self._refuse_state(message)
+
+    def _refuse_state(self, why: str) -> None:
+        """Report a refused state as fmi2Error; the instance stays as it was, phase included (it keeps working)."""
+        self.report(Fmi2Status.error, f"fmi2SetFMUstate: state refused, instance unchanged: {why}", keep_phase=True)
+
+    def _state_problem(self, payload: Dict[str, Any]) -> Optional[str]:
+        """Why ``payload`` (already decoded) cannot be this instance's state, or None."""
+        if payload["guid"] != self._own_guid():
+            return f"it belongs to the FMU with GUID {payload['guid']!r}, not {self._own_guid()!r}"
+        if payload["phase"] not in _PHASES:
+            return f"unknown phase {payload['phase']!r}"
+        for key in ("time", "start_time", "stop_time"):
+            value = payload[key]
+            if value is None and key != "start_time":
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                return f"{key} = {value!r} is not a finite number"
+        if (payload["time"] is None) != (payload["internal"] is None):
+            return "time and internal state must be given together"
+        if payload["internal"] is not None and payload["phase"] in ("instantiated", "initialization"):
+            return f"an internal state cannot belong to phase {payload['phase']!r}"
+        variables = payload["variables"]
+        if not isinstance(variables, dict) or set(variables) != set(self._table):
+            return "the variables are not those of this model"
+        for var in self.VARIABLES:
+            problem = state.variable_problem(var, variables[var.name])
+            if problem:
+                return problem
+        return None
+
+    def _apply_state(self, payload: Dict[str, Any]) -> None:
+        """Set variables, time and phase from a checked ``payload``, set up the run-time objects when the state
+        has them (with the state's parameters, which must pass the model's checks) and restore them."""
+        for var in self.VARIABLES:
+            setattr(self, var.attr, _TYPES[var.type][1](payload["variables"][var.name]))
+        self._time = None if payload["time"] is None else float(payload["time"])
+        self._start_time = float(payload["start_time"])
+        self._stop_time = None if payload["stop_time"] is None else float(payload["stop_time"])
+        self._phase = payload["phase"] if payload["phase"] != "error" else "step"
+        internal = payload["internal"]
+        if internal is None:
+            self._drop_runtime()
+            return
+        self._check_parameter_ranges()
+        self.validate_parameters()
+        if self._set_up and self._setup_parameters != self._parameter_values():
+            self._drop_runtime()
+        if not self._set_up:
+            self._do_setup()
+        problem = state.shape_problem(internal, state.plain(self.internal_state(), "internal_state()"), "internal")
+        if problem:
+            raise state.StateError(problem)
+        self.restore_internal_state(internal)
+
+    # pythonfmu calls these two on the *class*; a failure is parked in a thread-local and reported by the
+    # status query that the shim makes right after the call, on the same thread.
+    @staticmethod
+    def _fmu_state_to_bytes(blob: Any) -> bytes:
+        if isinstance(blob, bytes) and blob:
+            return blob
+        _park("fmi2SerializeFMUstate: not an FMU state of this product")
+        return b""
+
+    @classmethod
+    def _fmu_state_from_bytes(cls, data: Any) -> bytes:
+        """Check the frame, checksum and model name now; the rest is checked by fmi2SetFMUstate."""
+        try:
+            state.decode(data, cls.__name__)
+            return bytes(data)
+        except Exception as exc:  # noqa: BLE001
+            _park(f"fmi2DeSerializeFMUstate: state refused: {exc}")
+            return b""

@@ -43,7 +43,7 @@ class DummyModel(BaseSlave):
         self.n += 1
 
     def internal_state(self):
-        return {"x": self.x, "acc": self.acc}
+        return {"x": self.x.tolist(), "acc": self.acc}
 
     def restore_internal_state(self, state):
         self.x = np.array(state["x"], dtype=float)
