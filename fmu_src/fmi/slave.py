@@ -744,7 +744,7 @@ class BaseSlave(Fmi2Slave):
             "time": self._time,
             "start_time": self._start_time,
             "stop_time": self._stop_time,
-            "variables": {v.name: getattr(self, v.attr) for v in self.VARIABLES},
+            "variables": {v.name: _TYPES[v.type][1](getattr(self, v.attr)) for v in self.VARIABLES},
             "internal": state.plain(self.internal_state(), "internal_state()") if self._set_up else None,
         }
 
