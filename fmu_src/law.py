@@ -89,7 +89,8 @@ class ControlLaw:
     ``ControlLaw(design)`` returns an instance of the subclass implementing ``design.variant``.  This class holds
     what the laws share; a subclass provides the heading-error convention ``wrap_heading``, ``lyapunov`` (the V_z of
     the switching test (18)), ``feedback`` (u0 in feedback mode), ``ismc`` (u1 of (13) with its gain),
-    ``advance_predictor`` (the interval predictor) and ``_solve_mpc``, and sets ``self.mpc``.
+    ``advance_predictor`` (the interval predictor) and ``_solve_mpc``; its ``__init__`` sets ``self.mpc`` and ends
+    with ``reset()``.
 
     Parameters
     ----------
