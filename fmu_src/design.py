@@ -8,6 +8,11 @@ Variants
 ``corrected``        the same architecture with the minimum justified corrections (``CORRECTIONS``); the default.
 
 The design runs once (cvxpy is needed here only); the run-time law in ``law.py`` reads the JSON with numpy.
+
+Verification: the LMI solution is re-checked with numpy (``lmi``); a design whose check fails raises
+``VerificationError`` naming each failing inequality and its margin, unless ``allow_unverified``, in which case
+it is returned with a warning.  Either way the document records ``verification = {"passed", "failed",
+"allowed_unverified"}``.
 """
 
 from __future__ import annotations
@@ -19,7 +24,7 @@ import warnings
 import numpy as np
 
 from . import lmi
-from .design_document import DEFAULT_VARIANT, VARIANTS, Design, DesignError
+from .design_document import DEFAULT_VARIANT, VARIANTS, Design, DesignError, VerificationError
 from .errors import tracking_errors
 from .ismc import lemma1
 from .polytope import B, Polytope, corrected_polytope, paper_polytope, sinc_minimum
@@ -97,9 +102,13 @@ def predictor_matrices(p: Polytope) -> dict:
     }
 
 
-def design(scenario: Scenario, variant: str = DEFAULT_VARIANT) -> Design:
+def design(scenario: Scenario, variant: str = DEFAULT_VARIANT, allow_unverified: bool = False) -> Design:
     """Carry out the offline design of ``variant`` for ``scenario`` (Sections III-V; corrections for
-    ``corrected``).  Raises ``DesignError`` or ``lmi.LMIInfeasibleError`` with the reason."""
+    ``corrected``).
+
+    Raises ``DesignError`` (the scenario cannot be designed for) or ``lmi.LMIInfeasibleError`` with the reason, and
+    ``VerificationError`` when the a-posteriori LMI check fails, unless ``allow_unverified`` (then a warning).
+    """
     if variant not in VARIANTS:
         raise DesignError(f"unknown variant {variant!r}; expected one of {', '.join(VARIANTS)}")
     t0 = time.perf_counter()
@@ -121,12 +130,31 @@ def design(scenario: Scenario, variant: str = DEFAULT_VARIANT) -> Design:
     d = Design(variant=variant, scenario=scenario.to_dict(), reference_bounds=rb, e0=e0.tolist(),
                limits=limits, **out)
     d.design_time_s = time.perf_counter() - t0
+    d.verification = verification(d.lmi["check"], allow_unverified)
+    if not d.verification["passed"]:
+        text = f"[{variant}] the design's a-posteriori check failed: {describe_failures(d.verification)}"
+        if not allow_unverified:
+            raise VerificationError(f"{text}; the design is refused (--allow-unverified uses it anyway)")
+        warnings.warn(f"{text}; used anyway (--allow-unverified)", stacklevel=2)
     if not d.ismc["lemma1_holds"] and variant != "corrected":  # corrected does not use the gain (14)
         warnings.warn(f"[{variant}] Lemma 1 does not hold: {d.ismc['lemma1_reason']}", stacklevel=2)
     if d.lmi.get("E_f_empty"):
         warnings.warn(f"[{variant}] beta = {d.lmi['beta']:.4g} <= 0: the switching set E_f of (22) is empty",
                       stacklevel=2)
     return d
+
+
+def verification(check: dict, allow_unverified: bool) -> dict:
+    """The verification record of a design from its LMI ``check``: passed, the failing inequalities, and whether
+    the design is used although it failed."""
+    failed = [row for row in check["inequalities"] if not row["holds"]]
+    return {"passed": not failed, "failed": failed, "allowed_unverified": bool(failed) and allow_unverified}
+
+
+def describe_failures(record: dict) -> str:
+    """The failing inequalities of a verification record, one clause each: name, value, bound and shortfall."""
+    return "; ".join(f"lmi.check.{r['name']} = {r['value']:.4g} must be {r['relation']} {r['bound']:.4g} "
+                     f"(misses it by {-r['margin']:.3g})" for r in record["failed"])
 
 
 def _polytope_record(p: Polytope) -> dict:

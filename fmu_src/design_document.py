@@ -1,7 +1,9 @@
 """The design document: every number the run-time law uses, as JSON (written by ``design.design``).
 
 This module needs only the standard library and numpy, so that the run-time law and the controller FMU can read a
-design without the offline tools (cvxpy, scipy).
+design without the offline tools (cvxpy, scipy).  A document records its verification (the verdict of the LMI
+check, whether a failed one was allowed) and ``"written_by": "unicycle-cosim"``, by which the tool recognises
+the files it may replace (``fmu_src.outputs``).
 """
 
 from __future__ import annotations
@@ -12,12 +14,19 @@ from pathlib import Path
 
 import numpy as np
 
+from .outputs import TOOL
+
 VARIANTS = ("paper", "paper-published", "corrected")
 DEFAULT_VARIANT = "corrected"
 
 
 class DesignError(RuntimeError):
     """The design cannot be carried out, or a design document is unusable."""
+
+
+class VerificationError(RuntimeError):
+    """The design's a-posteriori check failed and an unverified design was not allowed; the message names the
+    failing inequalities and their margins."""
 
 
 def _jsonable(obj):
@@ -55,15 +64,17 @@ class Design:
     limits: dict
     corrections: list = field(default_factory=list)
     published: dict = field(default_factory=dict)
+    verification: dict = field(default_factory=dict)
     design_time_s: float = 0.0
 
     def to_dict(self) -> dict:
-        return _jsonable({k: getattr(self, k) for k in self.__dataclass_fields__})
+        """The JSON document: every field, after ``"written_by": "unicycle-cosim"``."""
+        return _jsonable({"written_by": TOOL, **{k: getattr(self, k) for k in self.__dataclass_fields__}})
 
     @classmethod
     def from_dict(cls, data: dict) -> "Design":
         missing = [k for k in cls.__dataclass_fields__ if k not in data and k not in
-                   ("corrections", "published", "design_time_s")]
+                   ("corrections", "published", "verification", "design_time_s")]
         if missing:
             raise DesignError(f"design document lacks field(s) {', '.join(missing)}")
         if data["variant"] not in VARIANTS:

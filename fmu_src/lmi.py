@@ -1,7 +1,8 @@
 """LMI designs of the state feedback: Lemma 2, eqs. (19)-(22), and the polytopic design of the corrected variant.
 
 Both are solved with cvxpy (Clarabel first, SCS as fallback); each solution is re-checked with numpy and the
-check is returned with it, so a design that only "solved" numerically is never taken on trust.
+check is returned with it (every inequality with its value, bound and margin, and ``passed``), so a design that
+only "solved" numerically is never taken on trust: ``design.design`` refuses a design whose check fails.
 """
 
 from __future__ import annotations
@@ -17,7 +18,12 @@ class LMIInfeasibleError(RuntimeError):
 
 
 SOLVERS = ("CLARABEL", "SCS")
-_TOL = 1e-7
+#: Tolerances of the a-posteriori checks: the largest eigenvalue of a matrix that must be negative semidefinite
+#: may reach EIG_TOL times the matrix's scale; a bound of the corrected E_f may be exceeded by BOUND_TOL; R1, R2
+#: of (21) may reach -R_TOL.
+EIG_TOL = 1e-6
+BOUND_TOL = 1e-6
+R_TOL = 1e-9
 
 
 def _solve(problem: cp.Problem, name: str) -> tuple[str, str, float]:
@@ -35,6 +41,24 @@ def _solve(problem: cp.Problem, name: str) -> tuple[str, str, float]:
             return solver, problem.status, elapsed
         errors.append(f"{solver}: {problem.status}")
     raise LMIInfeasibleError(f"{name} is infeasible or unsolved ({'; '.join(errors)})")
+
+
+def _check(*entries) -> dict:
+    """The a-posteriori check from ``(name, value, relation, bound)`` entries, relation one of "<=", ">=", ">".
+
+    Returns ``{name: value, ..., "inequalities": [...], "passed": bool}``; each inequality records its value,
+    relation, bound, ``margin`` (how far inside the bound the value lies, negative when it fails) and ``holds``.
+    """
+    check = {name: value for name, value, _, _ in entries}
+    rows = []
+    for name, value, relation, bound in entries:
+        margin = bound - value if relation == "<=" else value - bound
+        holds = bool(margin > 0) if relation == ">" else bool(margin >= 0)  # False for NaN
+        rows.append({"name": name, "value": value, "relation": relation, "bound": bound, "margin": margin,
+                     "holds": holds})
+    check["inequalities"] = rows
+    check["passed"] = all(r["holds"] for r in rows)
+    return check
 
 
 def _he(M):
@@ -100,15 +124,13 @@ def lemma2(A0c: np.ndarray, A1c: np.ndarray, A2c: np.ndarray, Bc: np.ndarray, ga
     Phi = Qbar[0] + np.minimum(Qbar[1], Qbar[2]) + 2 * np.minimum(Rbar1, Rbar2)
     Psum = P[0] + np.maximum(P[1], 0) + np.maximum(P[2], 0)
     beta = float(np.min(np.linalg.eigvals(Phi @ np.linalg.inv(Psum)).real))
-    check = {
-        "omega_max_eig": float(np.linalg.eigvalsh(Omega_v).max()),
-        "cond21_min_eig": float(np.diag(cond21).min()),
-        "X_min_eig": float(min(np.diag(Xl).min() for Xl in Xv)),
-        "R12_min": float(min(np.diag(R1v).min(), np.diag(R2v).min())),
-    }
-    scale = max(1.0, float(np.abs(Omega_v).max()))
-    check["passed"] = bool(check["omega_max_eig"] <= 1e-6 * scale and check["cond21_min_eig"] > 0
-                           and check["X_min_eig"] > 0 and check["R12_min"] >= -1e-9)
+    check = _check(
+        ("omega_max_eig", float(np.linalg.eigvalsh(Omega_v).max()), "<=",
+         EIG_TOL * max(1.0, float(np.abs(Omega_v).max()))),
+        ("cond21_min_eig", float(np.diag(cond21).min()), ">", 0.0),
+        ("X_min_eig", float(min(np.diag(Xl).min() for Xl in Xv)), ">", 0.0),
+        ("R12_min", float(min(np.diag(R1v).min(), np.diag(R2v).min())), ">=", -R_TOL),
+    )
     return {
         "solver": solver, "status": status, "solve_time_s": elapsed, "K": [k.tolist() for k in K],
         "P": [np.diag(Pl).tolist() for Pl in P], "beta": beta, "check": check,
@@ -161,14 +183,12 @@ def polytopic_feedback(vertex_matrices, B: np.ndarray, decay: float, input_bound
     states = [float(np.sqrt(np.asarray(h) @ Qs @ np.asarray(h)) - b) for h, b in state_bounds]
     norms = [float(np.sqrt(np.linalg.eigvalsh(np.asarray(H) @ Qs @ np.asarray(H).T).max()) - b)
              for H, b in norm_bounds]
-    check = {
-        "lyapunov_max_eig": max(lyap),
-        "P_min_eig": float(np.linalg.eigvalsh(P).min()),
-        "input_bound_slack_max": max(inputs) if inputs else None,
-        "state_bound_slack_max": max(states + norms) if states or norms else None,
-    }
-    check["passed"] = bool(check["lyapunov_max_eig"] <= 1e-6 * max(1.0, np.abs(P).max())
-                           and check["P_min_eig"] > 0
-                           and all(s <= 1e-6 for s in inputs + states + norms))
+    entries = [("lyapunov_max_eig", max(lyap), "<=", EIG_TOL * max(1.0, float(np.abs(P).max()))),
+               ("P_min_eig", float(np.linalg.eigvalsh(P).min()), ">", 0.0)]
+    if inputs:
+        entries.append(("input_bound_slack_max", max(inputs), "<=", BOUND_TOL))
+    if states or norms:
+        entries.append(("state_bound_slack_max", max(states + norms), "<=", BOUND_TOL))
+    check = _check(*entries)
     return {"solver": solver, "status": status, "solve_time_s": elapsed, "K": K.tolist(), "P": P.tolist(),
             "beta": decay, "check": check, "E_f_empty": False}

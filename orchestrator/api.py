@@ -1,18 +1,21 @@
-"""Python API over the closed-loop runs; the command line is a thin layer over ``run``."""
+"""Python API over the closed-loop runs; the command line is a thin layer over ``run``.
+
+Errors: ``USER_ERRORS`` are the exceptions that mean the user's input is at fault (an argument, the scenario, a
+scenario the variant cannot be designed for, a refused output path); anything else is a failure (FMU, solver,
+numpy, law, a design whose check failed: ``VerificationError``).
+"""
 
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from fmu_src.design import DEFAULT_VARIANT, Design, design as make_design
-from fmu_src.scenario import Scenario
+from fmu_src.design import DEFAULT_VARIANT, Design, DesignError, design as make_design
+from fmu_src.outputs import OutputError, Staged
+from fmu_src.scenario import Scenario, ScenarioError
 
 from . import inprocess, plots
 from .results import write_csv, write_violations
@@ -20,6 +23,22 @@ from .summary import summarise
 
 ENGINES = ("fmpy", "in-process")
 MASTERS = ("gauss-seidel", "jacobi")
+#: the default results folder: a run of scenario S with variant V goes to ``results/S-V``
+RESULTS = Path("results")
+
+
+class UsageError(ValueError):
+    """A bad argument (the user's input); the message names it and the rule."""
+
+
+#: the exceptions that mean the user's input is at fault (exit status 2 on the command line)
+USER_ERRORS = (UsageError, ScenarioError, DesignError, OutputError)
+
+
+def default_out(scenario: Scenario, variant: str) -> Path:
+    """The default results folder of a run, ``results/<scenario name>-<variant>`` (must stay inside
+    ``RESULTS``: pass ``root=RESULTS`` to ``Staged``)."""
+    return RESULTS / f"{scenario.name}-{variant}"
 
 
 @dataclass
@@ -36,35 +55,32 @@ class Result:
     def satisfied(self) -> bool:
         return bool(self.summary["constraints"]["satisfied"])
 
-    def write(self, out_dir: str | Path, with_plots: bool = True) -> Path:
-        """Write summary.json, results.csv, design.json, the plots and, when a constraint was violated,
-        violations.csv (every violating sample with its time and excess) into ``out_dir``.
+    def write(self, out_dir: str | Path, with_plots: bool = True, root: str | Path | None = None) -> Path:
+        """Write the results folder ``out_dir`` (see ``write_into``), replacing it as a whole.
 
-        The files are written into a temporary sibling folder that is renamed at the end, so an interrupted run
-        never leaves a directory that looks complete.
+        The folder is written through ``fmu_src.outputs.Staged``: into a temporary sibling swapped in when
+        complete, so a failure leaves the previous results in place and no partial folder; a folder holding files
+        the tool did not write is refused (``OutputError``), as is, with ``root``, one outside ``root``.
         """
-        out = Path(out_dir)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
-        try:
-            write_csv(self.signals, tmp / "results.csv")
-            if not self.satisfied:
-                sc = self.scenario
-                write_violations(self.signals, {"x": sc.x_set, "y": sc.y_set, "v": sc.v_set, "omega": sc.omega_set},
-                                 tmp / "violations.csv")
-            self.design.to_json(tmp / "design.json")
+        with Staged(out_dir, "results folder", root=root) as folder:
+            self.write_into(folder, with_plots)
+        return Path(out_dir)
+
+    def write_into(self, folder: Path, with_plots: bool = True) -> None:
+        """Write summary.json, results.csv, design.json, the plots and, when a constraint was violated,
+        violations.csv (every violating sample with its time and excess) into ``folder``, the staging folder of a
+        ``Staged`` results folder (``write`` makes one; the command line makes it before the run starts)."""
+        write_csv(self.signals, folder / "results.csv")
+        if not self.satisfied:
+            sc = self.scenario
+            write_violations(self.signals, {"x": sc.x_set, "y": sc.y_set, "v": sc.v_set, "omega": sc.omega_set},
+                             folder / "violations.csv")
+        self.design.to_json(folder / "design.json")
+        if with_plots:
             title = f"{self.summary['scenario']}, {self.summary['variant']}, {self.summary['engine']}"
-            if with_plots:
-                plots.plot_all(self.signals, self.scenario, tmp, title)
-            (tmp / "summary.json").write_text(json.dumps(self.summary, indent=2) + "\n")
-            if out.exists():
-                shutil.rmtree(out)
-            os.replace(tmp, out)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
-        self.files = sorted(p.name for p in out.iterdir())
-        return out
+            plots.plot_all(self.signals, self.scenario, folder, title)
+        (folder / "summary.json").write_text(json.dumps(self.summary, indent=2) + "\n")
+        self.files = sorted(p.name for p in folder.iterdir())
 
 
 def resolve_scenario(scenario) -> Scenario:
@@ -74,7 +90,7 @@ def resolve_scenario(scenario) -> Scenario:
 
 def run(scenario="paper", variant: str = DEFAULT_VARIANT, engine: str = "fmpy", master: str = "gauss-seidel",
         stop_time: float | None = None, step: float | None = None, fmu_dir: str | Path | None = None,
-        progress=None) -> Result:
+        progress=None, allow_unverified: bool = False) -> Result:
     """Run the closed loop and summarise it.
 
     Parameters
@@ -83,20 +99,25 @@ def run(scenario="paper", variant: str = DEFAULT_VARIANT, engine: str = "fmpy", 
     variant : "corrected" (default), "paper" or "paper-published".
     engine : "fmpy" (co-simulation of the three FMUs) or "in-process" (plain Python loop).
     master : "gauss-seidel" or "jacobi" (fmpy engine only).
-    stop_time, step : override the scenario's.
+    stop_time, step : override the scenario's, validated by the scenario's own rules (``ScenarioError``, e.g.
+        a step above the MPC application time h); the design and the FMUs stay the scenario's.
     fmu_dir : where the FMUs are (built there first if missing or stale).
     progress : optional callable (done, total).
+    allow_unverified : use a design whose a-posteriori check failed (else ``VerificationError`` before any
+        FMU is built or any simulation runs).
+
+    Raises
+    ------
+    UsageError, ScenarioError, DesignError, OutputError
+        The user's input is at fault (``USER_ERRORS``).
     """
     sc = resolve_scenario(scenario)
     if engine not in ENGINES:
-        raise ValueError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
+        raise UsageError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
     if master not in MASTERS:
-        raise ValueError(f"master must be one of {', '.join(MASTERS)}, got {master!r}")
-    stop_time = sc.stop_time if stop_time is None else float(stop_time)
-    step = sc.step_size if step is None else float(step)
-    if not stop_time > 0 or not step > 0 or step > stop_time:
-        raise ValueError(f"need 0 < step <= stop_time, got step={step!r}, stop_time={stop_time!r}")
-    d = make_design(sc, variant)
+        raise UsageError(f"master must be one of {', '.join(MASTERS)}, got {master!r}")
+    stop_time, step = _horizon(sc, stop_time, step)
+    d = make_design(sc, variant, allow_unverified)
     if engine == "in-process":
         signals, wall = inprocess.simulate(sc, d, stop_time, step, progress)
         summary = summarise(signals, sc, variant, "in-process", wall, step)
@@ -104,6 +125,19 @@ def run(scenario="paper", variant: str = DEFAULT_VARIANT, engine: str = "fmpy", 
         from . import cosim
 
         signals, wall = cosim.simulate(sc, variant, stop_time, step, master=master, fmu_dir=fmu_dir,
-                                       progress=progress)
+                                       progress=progress, allow_unverified=allow_unverified)
         summary = summarise(signals, sc, variant, "fmpy", wall, step, master=master)
     return Result(signals=signals, summary=summary, design=d, scenario=sc)
+
+
+def _horizon(sc: Scenario, stop_time: float | None, step: float | None) -> tuple[float, float]:
+    """The run's stop time and step: the scenario's, or overrides that pass the scenario's own validation."""
+    changes = {k: v for k, v in (("stop_time", stop_time), ("step_size", step)) if v is not None}
+    if not changes:
+        return sc.stop_time, sc.step_size
+    try:
+        checked = sc.replace(**changes)
+    except ScenarioError as exc:
+        given = ", ".join(f"{k} = {v!r}" for k, v in changes.items())
+        raise ScenarioError(f"the run's {given}: {exc}") from None
+    return checked.stop_time, checked.step_size

@@ -1,7 +1,21 @@
 """unicycle-cosim: design, build, run and check the robust unicycle controller and its FMUs.
 
-Exit status of ``run``: 0 all constraints held, 3 a constraint was violated (0 with --allow-violations),
-2 bad arguments or scenario, 1 an FMU or solver error.
+Exit status of ``design``, ``build`` and ``run``:
+
+0  ok (for ``run``: every constraint held, or --allow-violations);
+1  a failure: an FMU, solver, numpy or control-law error, or a design whose a-posteriori LMI check failed (the
+   message names each failing inequality and its margin; --allow-unverified uses the design anyway and records
+   it in the design JSON);
+2  the user's input: a bad argument, a bad scenario, a scenario the variant cannot be designed for, or a refused
+   output path (``orchestrator.api.USER_ERRORS``); checked before any design or simulation starts;
+3  ``run`` only: a constraint was violated (the results are still written).
+
+``check`` exits with the number of problems found.  Errors are one line on stderr.
+
+Outputs (``run --out``, default ``results/<scenario>-<variant>``; ``build --out-dir`` and the FMUs ``run
+--fmu-dir`` rebuilds; ``design --out``) are written through ``fmu_src.outputs.Staged``: staged beside the target and
+swapped in complete; an existing folder is replaced only if this tool wrote it (marker file ``.unicycle-cosim``) or
+it is empty, an existing file only if it is a design JSON this tool wrote (or with ``design --force``).
 """
 
 from __future__ import annotations
@@ -11,12 +25,13 @@ import sys
 import warnings
 from pathlib import Path
 
-from fmu_src.design import DEFAULT_VARIANT, VARIANTS, DesignError, design as make_design
+from fmu_src.design import DEFAULT_VARIANT, VARIANTS, DesignError, design as make_design, describe_failures
+from fmu_src.outputs import Staged
 from fmu_src.scenario import ScenarioError
 
-from .api import MASTERS, resolve_scenario, run
+from .api import MASTERS, RESULTS, USER_ERRORS, default_out, resolve_scenario, run
 
-EXIT_OK, EXIT_FMU, EXIT_USAGE, EXIT_VIOLATION = 0, 1, 2, 3
+EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_VIOLATION = 0, 1, 2, 3
 
 
 def _progress_bar(quiet: bool, desc: str):
@@ -41,6 +56,8 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="paper", help="preset name or TOML file (default: paper)")
     p.add_argument("--variant", default=DEFAULT_VARIANT, choices=VARIANTS, help="controller variant")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no text summary")
+    p.add_argument("--allow-unverified", action="store_true",
+                   help="use a design whose a-posteriori LMI check failed (recorded in the design JSON)")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -50,6 +67,8 @@ def _parser() -> argparse.ArgumentParser:
     p = sub.add_parser("design", help="run the offline design and write the design JSON")
     _add_common(p)
     p.add_argument("--out", help="JSON file (default: results/<scenario>-<variant>/design.json)")
+    p.add_argument("--force", action="store_true", help="replace an existing file that is not a design JSON "
+                                                          "written by unicycle-cosim")
 
     p = sub.add_parser("build", help="build the reference, controller and plant FMUs")
     _add_common(p)
@@ -71,7 +90,8 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _fail(code: int, message: str) -> int:
-    print(f"unicycle-cosim: error: {message}", file=sys.stderr)
+    one_line = " ".join(str(message).split("\n"))
+    print(f"unicycle-cosim: error: {one_line}", file=sys.stderr)
     return code
 
 
@@ -95,7 +115,8 @@ def _dispatch(args) -> int:
             sc = resolve_scenario(args.scenario)
             update, close = _progress_bar(args.quiet, "building FMUs")
             try:
-                paths = build_all(sc, args.variant, Path(args.out_dir), progress=update)
+                paths = build_all(sc, args.variant, Path(args.out_dir), progress=update,
+                                  allow_unverified=args.allow_unverified)
             finally:
                 close()
             for p in paths:
@@ -105,29 +126,32 @@ def _dispatch(args) -> int:
             from .compliance import check_fmus
 
             return min(check_fmus(args.fmus), 255)
-    except ScenarioError as exc:
-        return _fail(EXIT_USAGE, f"bad scenario: {exc}")
-    except DesignError as exc:
-        return _fail(EXIT_USAGE, f"scenario not designable for this variant: {exc}")
-    except ValueError as exc:
+    except USER_ERRORS as exc:
+        if isinstance(exc, ScenarioError):
+            return _fail(EXIT_USAGE, f"bad scenario: {exc}")
+        if isinstance(exc, DesignError):
+            return _fail(EXIT_USAGE, f"scenario not designable for this variant: {exc}")
         return _fail(EXIT_USAGE, str(exc))
-    except Exception as exc:  # FMU, solver or file errors
-        return _fail(EXIT_FMU, f"{type(exc).__name__}: {exc}")
+    except Exception as exc:  # FMU, solver, numpy or law errors, an unverified design
+        return _fail(EXIT_FAILURE, f"{type(exc).__name__}: {exc}")
     return EXIT_OK
 
 
-def _default_out(scenario, variant) -> Path:
-    return Path("results") / f"{scenario.name}-{variant}"
+def _target(args, sc, name: str = "") -> tuple[Path, Path | None]:
+    """The output path the user chose (no root), or the default under ``results/`` (root ``results``)."""
+    if args.out:
+        return Path(args.out), None
+    return default_out(sc, args.variant) / name, RESULTS
 
 
 def _design(args) -> int:
     sc = resolve_scenario(args.scenario)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        d = make_design(sc, args.variant)
-    out = Path(args.out) if args.out else _default_out(sc, args.variant) / "design.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    d.to_json(out)
+    out, root = _target(args, sc, "design.json")
+    with Staged(out, "design file", root=root, file=True, force=args.force) as tmp:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            d = make_design(sc, args.variant, args.allow_unverified)
+        d.to_json(tmp)
     if not args.quiet:
         for w in caught:
             print(f"warning: {w.message}", file=sys.stderr)
@@ -142,22 +166,27 @@ def _design(args) -> int:
 
 def _run(args) -> int:
     sc = resolve_scenario(args.scenario)
-    if not args.in_process and not args.quiet:
-        from fmu_src.fmi.package import is_current
+    out, root = _target(args, sc)
+    with Staged(out, "results folder", root=root) as folder:  # refused here, before the design and the run
+        if not args.in_process and not args.quiet:
+            from fmu_src.fmi.package import is_current
 
-        if not is_current(sc, args.variant, args.fmu_dir):
-            print(f"building the FMUs into {args.fmu_dir}/ (missing or stale)", file=sys.stderr)
-    update, close = _progress_bar(args.quiet, f"{'in-process' if args.in_process else 'co-simulation'} "
-                                              f"{sc.name}/{args.variant}")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            result = run(sc, variant=args.variant, engine="in-process" if args.in_process else "fmpy",
-                         master=args.master, stop_time=args.stop_time, step=args.step, fmu_dir=args.fmu_dir,
-                         progress=update)
-    finally:
-        close()
-    out = result.write(Path(args.out) if args.out else _default_out(sc, args.variant))
+            if not is_current(sc, args.variant, args.fmu_dir, args.allow_unverified):
+                print(f"building the FMUs into {args.fmu_dir}/ (missing or stale)", file=sys.stderr)
+        update, close = _progress_bar(args.quiet, f"{'in-process' if args.in_process else 'co-simulation'} "
+                                                  f"{sc.name}/{args.variant}")
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                result = run(sc, variant=args.variant, engine="in-process" if args.in_process else "fmpy",
+                             master=args.master, stop_time=args.stop_time, step=args.step, fmu_dir=args.fmu_dir,
+                             progress=update, allow_unverified=args.allow_unverified)
+        finally:
+            close()
+        result.write_into(folder)
+    if not result.design.verification["passed"]:
+        print(f"unicycle-cosim: warning: unverified design used (--allow-unverified): "
+              f"{describe_failures(result.design.verification)}", file=sys.stderr)
     if not args.quiet:
         from .summary import text_summary
 

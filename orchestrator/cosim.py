@@ -150,10 +150,13 @@ class Port:
 
 
 def simulate(scenario, variant: str, stop_time: float, step: float, master: str = "gauss-seidel",
-             fmu_dir=None, progress=None):
-    """Co-simulate the three FMUs; returns (signals, wall_time_s) like ``inprocess.simulate``."""
+             fmu_dir=None, progress=None, allow_unverified: bool = False):
+    """Co-simulate the three FMUs; returns (signals, wall_time_s) like ``inprocess.simulate``.
+
+    The FMUs in ``fmu_dir`` (default ``build/fmus``) are rebuilt first when missing or stale (``ensure_built``:
+    a folder holding files the tool did not write is refused, never overwritten)."""
     fmu_dir = Path(fmu_dir or "build/fmus")
-    paths = ensure_built(scenario, variant, fmu_dir)
+    paths = ensure_built(scenario, variant, fmu_dir, allow_unverified=allow_unverified)
     workdir = Path(tempfile.mkdtemp(prefix="unicycle-cosim-"))
     slaves = []
     try:

@@ -10,9 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from fmu_src import lmi
+from fmu_src.fmi import package
+from fmu_src.law import LawInputError
+from fmu_src.outputs import MARKER
 from fmu_src.scenario import Scenario
 from orchestrator import api
-from orchestrator.cli import EXIT_FMU, EXIT_OK, EXIT_USAGE, EXIT_VIOLATION, main
+from orchestrator.cli import EXIT_FAILURE, EXIT_OK, EXIT_USAGE, EXIT_VIOLATION, main
 from orchestrator.results import COLUMNS, read_csv
 
 EXE = Path(sys.executable).parent / "unicycle-cosim"
@@ -117,7 +121,7 @@ def short_run(tmp_path_factory):
 def test_run_writes_every_file(short_run):
     code, out = short_run
     assert code == EXIT_OK
-    assert {p.name for p in out.iterdir()} == RUN_FILES
+    assert {p.name for p in out.iterdir()} == RUN_FILES | {MARKER}
     assert not [p for p in out.parent.iterdir() if ".partial-" in p.name]
 
 
@@ -229,7 +233,7 @@ def test_tight_workspace_heading_outward_exits_3(tmp_path, capsys):
     assert code == EXIT_VIOLATION
     assert "constraint violated" in err and "x (" in err
     # the results of a violating run are still written completely, never partially, with every violation listed
-    assert {p.name for p in out.iterdir()} == RUN_FILES | {"violations.csv"}
+    assert {p.name for p in out.iterdir()} == RUN_FILES | {"violations.csv", MARKER}
     listed = read_csv(out / "violations.csv")
     c = summary["constraints"]
     assert listed.size == sum(c[k]["violations"] for k in ("x", "y", "v", "omega")) > 0
@@ -252,23 +256,25 @@ def test_failure_while_writing_leaves_no_partial_directory(tmp_path, monkeypatch
     monkeypatch.setattr(api.plots, "plot_all", broken_plots)
     out = tmp_path / "r"
     code = main(["run", "--in-process", "--stop-time", "0.2", "--out", str(out), "--quiet"])
-    assert code == EXIT_FMU
+    assert code == EXIT_FAILURE
     assert "disk full while plotting" in capsys.readouterr().err
     assert not out.exists()
     assert list(tmp_path.iterdir()) == []
 
 
 def test_failure_keeps_the_previous_results(tmp_path, monkeypatch):
+    """A results folder this tool wrote survives, complete, a failed rewrite."""
     out = tmp_path / "r"
-    out.mkdir()
-    (out / "summary.json").write_text('{"previous": true}\n')
+    assert main(["run", "--in-process", "--stop-time", "0.2", "--out", str(out), "--quiet"]) == EXIT_OK
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert set(before) == RUN_FILES | {MARKER}
 
     def broken_plots(*args, **kwargs):
         raise RuntimeError("boom")
 
     monkeypatch.setattr(api.plots, "plot_all", broken_plots)
-    assert main(["run", "--in-process", "--stop-time", "0.2", "--out", str(out), "--quiet"]) == EXIT_FMU
-    assert json.loads((out / "summary.json").read_text()) == {"previous": True}
+    assert main(["run", "--in-process", "--stop-time", "0.3", "--out", str(out), "--quiet"]) == EXIT_FAILURE
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]
 
 
@@ -278,16 +284,71 @@ def test_failure_during_the_simulation_writes_nothing(tmp_path, monkeypatch, cap
 
     monkeypatch.setattr(api.inprocess, "simulate", exploding)
     out = tmp_path / "r"
-    assert main(["run", "--in-process", "--stop-time", "0.2", "--out", str(out), "--quiet"]) == EXIT_FMU
+    assert main(["run", "--in-process", "--stop-time", "0.2", "--out", str(out), "--quiet"]) == EXIT_FAILURE
     assert "solver exploded" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []
 
 
-def test_bad_stop_time_exits_2(tmp_path, capsys):
+@pytest.mark.parametrize("args, expected", [
+    (["--stop-time", "-1"], "stop_time: must be > 0"),
+    (["--stop-time", "nan"], "stop_time: must be finite"),
+    (["--step", "0"], "step_size: must be > 0"),
+    (["--stop-time", "0.2", "--step", "0.5"], "step_size: must not exceed stop_time"),
+    # h = 0.05 in the paper scenario; the TOML refuses a step above it, so must the command line
+    (["--stop-time", "0.2", "--step", "0.1"], "mpc.application_time: h must be >= step_size (0.1)"),
+])
+def test_bad_stop_time_or_step_exits_2_by_the_scenario_rules(tmp_path, capsys, monkeypatch, args, expected):
+    def must_not_run(*a, **k):
+        raise AssertionError("the simulation ran")
+
+    monkeypatch.setattr(api.inprocess, "simulate", must_not_run)
     out = tmp_path / "r"
-    assert main(["run", "--in-process", "--stop-time", "-1", "--out", str(out), "--quiet"]) == EXIT_USAGE
-    assert "stop_time" in capsys.readouterr().err
-    assert not out.exists()
+    assert main(["run", "--in-process", *args, "--out", str(out), "--quiet"]) == EXIT_USAGE
+    err = capsys.readouterr().err
+    assert err.startswith("unicycle-cosim: error: bad scenario: the run's ") and expected in err, err
+    assert len(err.splitlines()) == 1
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_the_step_is_applied(tmp_path):
+    out = tmp_path / "r"
+    assert main(["run", "--in-process", "--stop-time", "0.2", "--step", "0.002", "--out", str(out),
+                 "--quiet"]) == EXIT_OK
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["step_size"] == 0.002 and summary["samples"] == 101
+
+
+# ----------------------------------------------------------------------------------------------- exit 1 vs 2
+@pytest.mark.parametrize("error", [np.linalg.LinAlgError("Singular matrix"),
+                                   LawInputError("x must be finite, got nan"), ValueError("a numpy ValueError")])
+def test_numpy_and_law_errors_are_failures_not_bad_arguments(tmp_path, capsys, monkeypatch, error):
+    """ValueError subclasses raised while the loop runs are failures (exit 1), not the user's input (exit 2)."""
+    def failing(*args, **kwargs):
+        raise error
+
+    monkeypatch.setattr(api.inprocess, "simulate", failing)
+    out = tmp_path / "r"
+    assert main(["run", "--in-process", "--stop-time", "0.2", "--out", str(out), "--quiet"]) == EXIT_FAILURE
+    err = capsys.readouterr().err
+    assert err == f"unicycle-cosim: error: {type(error).__name__}: {error}\n"
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_api_raises_usage_error_for_bad_choices():
+    with pytest.raises(api.UsageError, match="engine must be one of"):
+        api.run("paper", engine="simulink")
+    with pytest.raises(api.UsageError, match="master must be one of"):
+        api.run("paper", master="newton")
+    assert issubclass(api.UsageError, api.USER_ERRORS)
+
+
+def test_multi_line_failure_is_reported_on_one_line(tmp_path, capsys, monkeypatch):
+    def failing(*args, **kwargs):
+        raise RuntimeError("solver log:\nline 1\nline 2")
+
+    monkeypatch.setattr(api.inprocess, "simulate", failing)
+    assert main(["run", "--in-process", "--stop-time", "0.2", "--out", str(tmp_path / "r"), "--quiet"]) == 1
+    assert capsys.readouterr().err == "unicycle-cosim: error: RuntimeError: solver log: line 1 line 2\n"
 
 
 def test_workspace_without_room_around_the_reference_exits_2(tmp_path, capsys):
@@ -301,3 +362,110 @@ def test_workspace_without_room_around_the_reference_exits_2(tmp_path, capsys):
     assert "not designable" in err and "no room to the workspace boundary" in err
     assert not (tmp_path / "r").exists()
 
+
+
+# ----------------------------------------------------------------------------------------------- unverified designs
+#: the corrected E_f must keep 1 mm inside each of its bounds: the LMI optimum touches them (max log det), so the
+#: numpy check of the real solution fails on the input and state bounds; the paper variants are not affected
+STRICT_BOUNDS = -1e-3
+FAILED = ("VerificationError: [corrected] the design's a-posteriori check failed: lmi.check.input_bound_slack_max = ")
+
+
+@pytest.fixture
+def strict_check(monkeypatch):
+    """The corrected design's check fails for real (stricter bound tolerance); nothing may be simulated or built."""
+    def must_not_run(*args, **kwargs):
+        raise AssertionError("an unverified design was used")
+
+    monkeypatch.setattr(lmi, "BOUND_TOL", STRICT_BOUNDS)
+    monkeypatch.setattr(api.inprocess, "simulate", must_not_run)
+    monkeypatch.setattr(package, "build_fmu", must_not_run)
+
+
+def _one_error_line(err: str) -> str:
+    lines = [ln for ln in err.splitlines() if ln.startswith("unicycle-cosim: error: ")]
+    assert len(lines) == 1, err
+    return lines[0]
+
+
+def _check_refusal(line: str) -> None:
+    """The message names the failing entries of the check and by how much they miss their bounds."""
+    assert line.startswith("unicycle-cosim: error: " + FAILED), line
+    assert f"must be <= {STRICT_BOUNDS:.4g} (misses it by " in line
+    assert "lmi.check.state_bound_slack_max = " in line and "--allow-unverified" in line
+
+
+def test_design_with_a_failing_check_exits_1_and_writes_nothing(tmp_path, capsys, strict_check):
+    out = tmp_path / "d.json"
+    assert main(["design", "--out", str(out)]) == EXIT_FAILURE
+    _check_refusal(_one_error_line(capsys.readouterr().err))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_run_refuses_an_unverified_design_before_simulating(tmp_path, capsys, strict_check):
+    assert main(["run", "--in-process", "--stop-time", "0.2", "--out", str(tmp_path / "r"), "--quiet"]) == 1
+    _check_refusal(_one_error_line(capsys.readouterr().err))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_run_with_fmus_refuses_an_unverified_design_before_building(tmp_path, capsys, strict_check):
+    fmus = tmp_path / "fmus"
+    assert main(["run", "--stop-time", "0.2", "--fmu-dir", str(fmus), "--out", str(tmp_path / "r"), "--quiet"]) == 1
+    _check_refusal(_one_error_line(capsys.readouterr().err))
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("variant", ["corrected", "paper"])
+def test_build_refuses_an_unverified_design_requested_or_not(tmp_path, capsys, strict_check, variant):
+    """The controller FMU carries every variant's design (its ``variant`` parameter picks one at run time), so a
+    failing corrected design refuses a build of the paper variant too."""
+    out = tmp_path / "fmus"
+    assert main(["build", "--out-dir", str(out), "--variant", variant, "--quiet"]) == EXIT_FAILURE
+    _check_refusal(_one_error_line(capsys.readouterr().err))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_design_allow_unverified_records_it(tmp_path, capsys, strict_check):
+    out = tmp_path / "d.json"
+    assert main(["design", "--out", str(out), "--allow-unverified"]) == EXIT_OK
+    err = capsys.readouterr().err
+    assert "check failed" in err and "used anyway (--allow-unverified)" in err
+    ver = json.loads(out.read_text())["verification"]
+    assert ver["passed"] is False and ver["allowed_unverified"] is True
+    assert [f["name"] for f in ver["failed"]] == ["input_bound_slack_max", "state_bound_slack_max"]
+    for f in ver["failed"]:
+        assert f["bound"] == STRICT_BOUNDS and f["margin"] == pytest.approx(f["bound"] - f["value"]) and f["margin"] < 0
+
+
+def test_run_allow_unverified_records_it_in_the_results(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(lmi, "BOUND_TOL", STRICT_BOUNDS)
+    out = tmp_path / "r"
+    assert main(["run", "--in-process", "--stop-time", "0.2", "--out", str(out), "--quiet",
+                 "--allow-unverified"]) == EXIT_OK
+    assert "unverified design used (--allow-unverified): lmi.check.input_bound_slack_max" in capsys.readouterr().err
+    assert json.loads((out / "design.json").read_text())["verification"]["allowed_unverified"] is True
+
+
+def test_build_allow_unverified_records_it_in_the_fmu(tmp_path, monkeypatch):
+    """The controller FMU gets the design JSONs with their verification; the build stamp records the permission,
+    so FMUs built with --allow-unverified are stale for a run without it (which then refuses)."""
+    monkeypatch.setattr(lmi, "BOUND_TOL", STRICT_BOUNDS)
+    names = {script: name for name, script in package.MODELS.items()}
+    seen = {}
+
+    def fake_build_fmu(script, out_dir, resources=None, start_values=None):
+        path = Path(out_dir) / f"{names[script]}.fmu"
+        path.write_bytes(b"not an FMU")
+        seen[names[script]] = dict(resources or {})
+        return path
+
+    monkeypatch.setattr(package, "build_fmu", fake_build_fmu)
+    out = tmp_path / "fmus"
+    assert main(["build", "--out-dir", str(out), "--quiet", "--allow-unverified"]) == EXIT_OK
+    designs = {k: json.loads(v) for k, v in seen["UnicycleController"].items() if k.startswith("design-")}
+    assert set(designs) == {"design-paper.json", "design-paper-published.json", "design-corrected.json"}
+    assert designs["design-corrected.json"]["verification"]["allowed_unverified"] is True
+    assert designs["design-paper.json"]["verification"] == {"passed": True, "failed": [], "allowed_unverified": False}
+    sc = Scenario.preset("paper")
+    assert package.is_current(sc, "corrected", out, allow_unverified=True)
+    assert not package.is_current(sc, "corrected", out)

@@ -3,7 +3,12 @@
 ``build_all`` designs all three controller variants (the controller FMU carries every design, its ``variant``
 parameter picks one, the requested variant being its start value), sets each FMU's parameter start values from
 the scenario and writes ``build-stamp.json`` beside the FMUs.  ``ensure_built`` rebuilds only when the stamp does
-not match the current sources, scenario and variant.
+not match the current sources, scenario, variant and ``allow_unverified``.
+
+Since the ``variant`` parameter can select any of the three designs, a variant whose LMI check fails refuses the
+build (``VerificationError``) whether or not it was requested, unless ``allow_unverified``; the design JSONs in the
+FMU record the verdict.  The folder is written through ``fmu_src.outputs.Staged``: built beside the target and
+swapped in complete; a folder holding files the tool did not write is refused, never overwritten.
 """
 
 from __future__ import annotations
@@ -13,7 +18,8 @@ import json
 import warnings
 from pathlib import Path
 
-from fmu_src.design import VARIANTS, design
+from fmu_src.design import VARIANTS, DesignError, design
+from fmu_src.outputs import Staged
 from fmu_src.scenario import Scenario
 
 from .build import build_fmu
@@ -39,8 +45,9 @@ def _source_digest() -> str:
     return h.hexdigest()
 
 
-def _stamp(scenario: Scenario, variant: str) -> dict:
-    return {"sources": _source_digest(), "scenario": scenario.to_dict(), "variant": variant}
+def _stamp(scenario: Scenario, variant: str, allow_unverified: bool) -> dict:
+    return {"sources": _source_digest(), "scenario": scenario.to_dict(), "variant": variant,
+            "allow_unverified": allow_unverified}
 
 
 def start_values(scenario: Scenario, variant: str) -> dict[str, dict]:
@@ -63,36 +70,44 @@ def _design_resource(d) -> bytes:
     return (json.dumps(data, indent=2) + "\n").encode()
 
 
-def build_all(scenario: Scenario, variant: str, out_dir: str | Path, progress=None) -> list[Path]:
-    """Build the three FMUs into ``out_dir``; return their paths (reference, controller, plant)."""
+def build_all(scenario: Scenario, variant: str, out_dir: str | Path, progress=None,
+              allow_unverified: bool = False) -> list[Path]:
+    """Build the three FMUs into the folder ``out_dir``, replacing it as a whole; return their paths (reference,
+    controller, plant).
+
+    Raises ``fmu_src.outputs.OutputError`` before any design if ``out_dir`` may not be written, and
+    ``VerificationError`` before any FMU is built if a variant's check fails (requested variant first) and not
+    ``allow_unverified``.
+    """
     if variant not in VARIANTS:
-        raise ValueError(f"unknown variant {variant!r}; expected one of {', '.join(VARIANTS)}")
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / STAMP).unlink(missing_ok=True)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        designs = {f"design-{v}.json": _design_resource(design(scenario, v)) for v in VARIANTS}
-    starts = start_values(scenario, variant)
-    scenario_json = json.dumps(scenario.to_dict(), indent=1, sort_keys=True).encode()
-    paths = []
-    for k, (name, script) in enumerate(MODELS.items()):
-        resources = {"scenario.json": scenario_json}
-        if name == "UnicycleController":
-            resources.update(designs)
-        paths.append(build_fmu(script, out, resources=resources, start_values=starts[name]))
-        if progress is not None:
-            progress(k + 1, len(MODELS))
-    (out / STAMP).write_text(json.dumps(_stamp(scenario, variant), indent=1, sort_keys=True) + "\n")
-    return paths
+        raise DesignError(f"unknown variant {variant!r}; expected one of {', '.join(VARIANTS)}")
+    with Staged(out_dir, "FMU folder") as tmp:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            made = {v: design(scenario, v, allow_unverified) for v in sorted(VARIANTS, key=lambda v: v != variant)}
+        designs = {f"design-{v}.json": _design_resource(made[v]) for v in VARIANTS}
+        starts = start_values(scenario, variant)
+        scenario_json = json.dumps(scenario.to_dict(), indent=1, sort_keys=True).encode()
+        names = []
+        for k, (name, script) in enumerate(MODELS.items()):
+            resources = {"scenario.json": scenario_json}
+            if name == "UnicycleController":
+                resources.update(designs)
+            names.append(build_fmu(script, tmp, resources=resources, start_values=starts[name]).name)
+            if progress is not None:
+                progress(k + 1, len(MODELS))
+        stamp = _stamp(scenario, variant, allow_unverified)
+        (tmp / STAMP).write_text(json.dumps(stamp, indent=1, sort_keys=True) + "\n")
+    return [Path(out_dir) / n for n in names]
 
 
 def fmu_paths(out_dir: str | Path) -> dict[str, Path]:
     return {name: Path(out_dir) / f"{name}.fmu" for name in MODELS}
 
 
-def is_current(scenario: Scenario, variant: str, out_dir: str | Path) -> bool:
-    """True when the FMUs in ``out_dir`` were built from the current sources for this scenario and variant."""
+def is_current(scenario: Scenario, variant: str, out_dir: str | Path, allow_unverified: bool = False) -> bool:
+    """True when the FMUs in ``out_dir`` were built from the current sources for this scenario and variant, with
+    the same ``allow_unverified``."""
     out = Path(out_dir)
     stamp = out / STAMP
     if not stamp.is_file() or not all(p.is_file() for p in fmu_paths(out).values()):
@@ -101,11 +116,12 @@ def is_current(scenario: Scenario, variant: str, out_dir: str | Path) -> bool:
         recorded = json.loads(stamp.read_text())
     except json.JSONDecodeError:
         return False
-    return recorded == json.loads(json.dumps(_stamp(scenario, variant)))
+    return recorded == json.loads(json.dumps(_stamp(scenario, variant, allow_unverified)))
 
 
-def ensure_built(scenario: Scenario, variant: str, out_dir: str | Path, progress=None) -> dict[str, Path]:
-    """Build the FMUs unless they are current; return {name: path}."""
-    if not is_current(scenario, variant, out_dir):
-        build_all(scenario, variant, out_dir, progress=progress)
+def ensure_built(scenario: Scenario, variant: str, out_dir: str | Path, progress=None,
+                 allow_unverified: bool = False) -> dict[str, Path]:
+    """Build the FMUs (``build_all``) unless they are current; return {name: path}."""
+    if not is_current(scenario, variant, out_dir, allow_unverified):
+        build_all(scenario, variant, out_dir, progress=progress, allow_unverified=allow_unverified)
     return fmu_paths(out_dir)

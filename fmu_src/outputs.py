@@ -1,0 +1,188 @@
+"""Output paths that never destroy a user's files: the one mechanism every command that writes goes through.
+
+``Staged`` writes a folder (results, FMUs) or a file (a design JSON) beside its target and swaps it in when it is
+complete:
+
+* the staging folder (or file) is a hidden sibling of the target (same file system, so renames are atomic),
+  created before any work starts, so an unusable path is refused up front;
+* a folder is swapped in by renames: the old folder to a sibling backup name, the new one to the target, then the
+  backup is removed, so there is never a moment with neither; a file is renamed over the target;
+* on any failure the staging folder (or file) and the parent folders it created are removed and the old content
+  stays;
+* every folder the tool creates carries the marker file ``.unicycle-cosim``; every design JSON it writes carries
+  ``"written_by": "unicycle-cosim"``.
+
+Refused with an ``OutputError`` naming the path and the rule, before anything is written: an existing folder
+that is not empty and has no marker; an existing file that is not a JSON document written by the tool (unless
+``force``); a folder where a file is wanted or the reverse; the working directory, any of its parents, the home
+folder and ``/``; with ``root``, a path that does not lie strictly under ``root``; a path that cannot be created
+(under a regular file, on a read-only or virtual file system).
+
+This module lives in ``fmu_src`` (standard library only) because both the FMU build (``fmu_src.fmi.package``) and
+the orchestrator write through it, and the data flow goes one way, from ``fmu_src`` to the orchestrator.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+TOOL = "unicycle-cosim"
+MARKER = f".{TOOL}"
+MARKER_TEXT = f"{TOOL}\nThis folder was written by {TOOL}; its next run or build replaces it as a whole.\n"
+
+
+class OutputError(Exception):
+    """An output path the tool refuses to write (the user's input); the message names the path and the rule."""
+
+
+def owns_folder(path: str | Path) -> bool:
+    """True when the folder ``path`` carries the tool's marker file."""
+    try:
+        return (Path(path) / MARKER).read_text().startswith(TOOL)
+    except (OSError, UnicodeDecodeError):
+        return False
+
+
+def owns_file(path: str | Path) -> bool:
+    """True when ``path`` is a JSON document written by the tool (``"written_by": "unicycle-cosim"``)."""
+    try:
+        doc = json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(doc, dict) and doc.get("written_by") == TOOL
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+class Staged:
+    """A folder, or with ``file=True`` a file, written beside ``target`` and swapped in when complete.
+
+    A context manager: entering checks ``target`` and creates the staging folder (or empty file), which it
+    returns; leaving without an exception swaps it in, leaving with one removes it (see the module docstring).
+
+    Parameters
+    ----------
+    target : str or Path
+        The folder (or file) to write.
+    what : str
+        How messages name the target, e.g. ``"results folder"``.
+    root : str or Path, optional
+        A folder ``target`` must lie strictly under (checked on the resolved paths).
+    file : bool
+        Stage a file instead of a folder.
+    force : bool
+        Replace an existing file that the tool did not write (files only).
+    """
+
+    def __init__(self, target: str | Path, what: str, root: str | Path | None = None, file: bool = False,
+                 force: bool = False):
+        self.shown = Path(target)
+        self.target = self.shown.resolve()
+        self.what, self.root, self.file, self.force = what, root, file, force
+        self.path: Path | None = None
+        self._created: list[Path] = []
+
+    def _refuse(self, rule: str) -> OutputError:
+        return OutputError(f"{self.what} '{self.shown}' {rule}; nothing was written")
+
+    def check(self) -> None:
+        """Raise ``OutputError`` if the target must not be written (see the module docstring)."""
+        t = self.target
+        if Path.cwd().resolve().is_relative_to(t) or t == Path.home().resolve():
+            raise self._refuse("is the working directory, one of its parents or the home folder, which are never "
+                               "replaced")
+        if self.root is not None:
+            root = Path(self.root).resolve()
+            if t == root or not t.is_relative_to(root):
+                raise self._refuse(f"does not lie inside {self.root}/, where the default outputs go")
+        above = next((p for p in t.parents if os.path.lexists(p)), None)
+        if above is not None and not above.is_dir():
+            raise self._refuse(f"lies under '{above}', which is not a folder")
+        if not os.path.lexists(t):
+            return
+        if self.file:
+            if not t.is_file():
+                raise self._refuse("exists and is not a file")
+            if not self.force and not owns_file(t):
+                raise self._refuse(f"is a file {TOOL} did not write (not one of its design JSONs); --force "
+                                   "replaces it")
+        else:
+            if not t.is_dir():
+                raise self._refuse("exists and is not a folder")
+            try:
+                used = any(t.iterdir())
+            except OSError as exc:
+                raise self._refuse(f"cannot be read ({exc.strerror})") from None
+            if used and not owns_folder(t):
+                raise self._refuse(f"holds files {TOOL} did not write (no {MARKER} marker in it), so it is not "
+                                   "replaced; choose a new or empty folder")
+
+    def __enter__(self) -> Path:
+        self.check()
+        parent = self.target.parent
+        self._created = [p for p in (parent, *parent.parents) if not p.exists()]
+        prefix = f".{self.target.name}.partial-"
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+            if self.file:
+                fd, name = tempfile.mkstemp(prefix=prefix, dir=parent)
+                os.close(fd)
+                self.path = Path(name)
+            else:
+                self.path = Path(tempfile.mkdtemp(prefix=prefix, dir=parent))
+            self.path.chmod((0o666 if self.file else 0o777) & ~_umask())
+        except OSError as exc:
+            self._discard()
+            raise self._refuse(f"cannot be created there ({(exc.strerror or str(exc)).lower()})") from None
+        return self.path
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        try:
+            if exc_type is None:
+                self._commit()
+                for folder in self._created:  # folders the tool created carry its marker too
+                    (folder / MARKER).write_text(MARKER_TEXT)
+                self._created = []
+        finally:
+            self._discard()
+        return False
+
+    def _commit(self) -> None:
+        self.check()  # the target may have changed while the content was being written
+        t = self.target
+        if self.file:
+            os.replace(self.path, t)
+            return
+        (self.path / MARKER).write_text(MARKER_TEXT)
+        if not os.path.lexists(t):
+            os.rename(self.path, t)
+            return
+        backup = Path(tempfile.mkdtemp(prefix=f".{t.name}.old-", dir=t.parent))
+        os.rename(t, backup)  # onto the empty backup folder
+        try:
+            os.rename(self.path, t)
+        except BaseException:
+            os.rename(backup, t)
+            raise
+        shutil.rmtree(backup)
+
+    def _discard(self) -> None:
+        """Remove what is left of the staging and, after a failure, the parent folders it created."""
+        if self.path is not None and os.path.lexists(self.path):
+            if self.file:
+                self.path.unlink()
+            else:
+                shutil.rmtree(self.path)
+        for folder in self._created:  # deepest first
+            try:
+                folder.rmdir()
+            except OSError:
+                break
