@@ -11,7 +11,8 @@ import cvxpy as cp
 import numpy as np
 import pytest
 
-from fmu_src.design import PUBLISHED, VARIANTS, Design, DesignError, design
+from fmu_src import lmi
+from fmu_src.design import PUBLISHED, VARIANTS, Design, DesignError, VerificationError, design
 from fmu_src.law import ControlLaw
 from fmu_src.lmi import SOLVERS
 from fmu_src.scenario import Scenario
@@ -320,3 +321,53 @@ def test_corrected_accepts_d_down_to_minus_d_max(scenario):
         warnings.simplefilter("ignore")
         d = design(sc, "corrected")
     assert d.lmi["check"]["passed"] is True
+
+
+# ----------------------------------------------------------------------------------------------- verification
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_check_margins_follow_from_the_values(docs, variant):
+    """Every inequality of the check holds exactly when its margin says so, and ``passed`` is their conjunction."""
+    check = docs[variant]["lmi"]["check"]
+    rows = check["inequalities"]
+    assert rows and {r["name"] for r in rows} <= set(check)
+    for r in rows:
+        assert r["value"] == check[r["name"]]
+        sign = {"<=": -1.0, ">=": 1.0, ">": 1.0}[r["relation"]]
+        assert r["margin"] == pytest.approx(sign * (r["value"] - r["bound"]))
+        assert r["holds"] is (r["margin"] > 0 if r["relation"] == ">" else r["margin"] >= 0)
+    assert check["passed"] is all(r["holds"] for r in rows) is True
+    assert docs[variant]["verification"] == {"passed": True, "failed": [], "allowed_unverified": False}
+    assert docs[variant]["written_by"] == "unicycle-cosim"
+
+
+def test_a_nan_fails_the_check():
+    check = lmi._check(("x", float("nan"), "<=", 1.0), ("y", 1.0, ">", 0.0))
+    assert check["passed"] is False and [r["holds"] for r in check["inequalities"]] == [False, True]
+
+
+@pytest.mark.parametrize("variant, tolerance, failing", [
+    # the corrected E_f must keep 1 mm inside its bounds: the LMI optimum touches them
+    ("corrected", ("BOUND_TOL", -1e-3), {"input_bound_slack_max", "state_bound_slack_max"}),
+    # Omega of (20) must be negative definite with a margin of its own scale: the solution's is far smaller
+    ("paper", ("EIG_TOL", -1.0), {"omega_max_eig"}),
+])
+def test_a_failing_check_refuses_the_design(scenario, monkeypatch, variant, tolerance, failing):
+    monkeypatch.setattr(lmi, *tolerance)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with pytest.raises(VerificationError) as info:
+            design(scenario, variant)
+    message = str(info.value)
+    assert message.startswith(f"[{variant}] the design's a-posteriori check failed: lmi.check.")
+    for name in failing:
+        assert f"lmi.check.{name} = " in message
+    assert "(misses it by " in message and "--allow-unverified" in message
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        d = design(scenario, variant, allow_unverified=True)
+    assert any("check failed" in str(w.message) and "used anyway" in str(w.message) for w in caught)
+    ver = d.verification
+    assert ver["passed"] is False and ver["allowed_unverified"] is True and d.lmi["check"]["passed"] is False
+    assert {f["name"] for f in ver["failed"]} == failing
+    assert all(f["margin"] < 0 and not f["holds"] for f in ver["failed"])
+    assert Design.from_json(d.to_json()).verification == json.loads(json.dumps(ver))

@@ -1,0 +1,403 @@
+"""Output safety (fmu_src/outputs.py) and every command that writes: run --out, design --out, build --out-dir and
+the FMUs run --fmu-dir rebuilds.  Nothing a user wrote is ever replaced, refusals are exit 2 with one line before
+any design or simulation, and a folder the tool wrote is replaced only once its successor is complete."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+from fmu_src.fmi import package
+from fmu_src.outputs import MARKER, TOOL, OutputError, Staged, owns_file, owns_folder
+from fmu_src.scenario import Scenario
+from orchestrator import api, cli
+from orchestrator.cli import EXIT_OK, EXIT_USAGE
+
+SHORT = ["--in-process", "--stop-time", "0.2", "--quiet"]
+
+
+def snapshot(folder: Path) -> dict:
+    """Every file under ``folder`` (hidden ones included) with its bytes."""
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def user_folder(path: Path) -> Path:
+    """A folder holding a user's own files, one of them named like a file the tool writes."""
+    path.mkdir(parents=True)
+    (path / "notes.txt").write_text("my notes\n")
+    (path / "summary.json").write_text('{"mine": true}\n')
+    return path
+
+
+def main(capsys, *argv) -> tuple[int, str]:
+    """The CLI in-process; returns (exit status, stderr)."""
+    code = cli.main([str(a) for a in argv])
+    return code, capsys.readouterr().err
+
+
+def one_line(err: str) -> str:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("unicycle-cosim: error: "), err
+    return lines[0]
+
+
+@pytest.fixture
+def nothing_runs(monkeypatch):
+    """Any design, simulation or FMU build fails the test: a refused output must be refused before them."""
+    def forbidden(*args, **kwargs):
+        raise AssertionError("work started before the output was checked")
+
+    monkeypatch.setattr(api, "make_design", forbidden)
+    monkeypatch.setattr(cli, "make_design", forbidden)
+    monkeypatch.setattr(package, "design", forbidden)
+    monkeypatch.setattr(package, "build_fmu", forbidden)
+
+
+# ----------------------------------------------------------------------------------------------- the mechanism
+def test_new_folder_is_written_complete_with_the_marker(tmp_path):
+    target = tmp_path / "a" / "b"
+    with Staged(target, "results folder") as tmp:
+        assert tmp.parent == target.parent and tmp.name.startswith(".b.partial-")
+        assert not target.exists()
+        (tmp / "x.txt").write_text("new")
+    assert snapshot(target).keys() == {"x.txt", MARKER}
+    assert (target / MARKER).read_text().startswith(TOOL) and owns_folder(target)
+    assert owns_folder(tmp_path / "a")  # the parent the tool created is marked too
+    assert sorted(p.name for p in target.parent.iterdir()) == [MARKER, "b"]
+    umask = os.umask(0)
+    os.umask(umask)
+    assert target.stat().st_mode & 0o777 == 0o777 & ~umask  # not mkdtemp's 0700
+
+
+def test_a_folder_the_tool_wrote_is_replaced_only_when_the_new_one_is_complete(tmp_path):
+    target = tmp_path / "r"
+    with Staged(target, "results folder") as tmp:
+        (tmp / "old.txt").write_text("old")
+    old = snapshot(target)
+    with Staged(target, "results folder") as tmp:
+        (tmp / "new.txt").write_text("new")
+        assert snapshot(target) == old  # still the complete old folder while the new one is written
+    assert snapshot(target).keys() == {"new.txt", MARKER}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]  # no staging or backup left
+
+
+def test_failure_while_writing_keeps_the_old_folder_and_removes_the_staging(tmp_path):
+    target = tmp_path / "r"
+    with Staged(target, "results folder") as tmp:
+        (tmp / "old.txt").write_text("old")
+    old = snapshot(target)
+    with pytest.raises(RuntimeError, match="disk full"):
+        with Staged(target, "results folder") as tmp:
+            (tmp / "half.txt").write_text("half")
+            raise RuntimeError("disk full")
+    assert snapshot(target) == old
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]
+
+
+def test_failed_swap_puts_the_old_folder_back(tmp_path, monkeypatch):
+    """The swap is old -> backup, new -> target; if the second rename fails the backup goes back."""
+    target = tmp_path / "r"
+    with Staged(target, "results folder") as tmp:
+        (tmp / "old.txt").write_text("old")
+    old = snapshot(target)
+    real_rename = os.rename
+
+    def rename(src, dst):
+        if Path(src).name.startswith(".r.partial-"):
+            raise OSError(28, "No space left on device")
+        real_rename(src, dst)
+
+    monkeypatch.setattr(os, "rename", rename)
+    with pytest.raises(OSError, match="No space left"):
+        with Staged(target, "results folder") as tmp:
+            (tmp / "new.txt").write_text("new")
+    assert snapshot(target) == old
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]
+
+
+def test_an_empty_existing_folder_may_be_used(tmp_path):
+    target = tmp_path / "empty"
+    target.mkdir()
+    with Staged(target, "results folder") as tmp:
+        (tmp / "x.txt").write_text("x")
+    assert snapshot(target).keys() == {"x.txt", MARKER}
+
+
+@pytest.mark.parametrize("marker_text", [None, "", "someone else's tool\n"])
+def test_a_folder_without_the_tool_marker_is_refused(tmp_path, marker_text):
+    target = user_folder(tmp_path / "mine")
+    if marker_text is not None:
+        (target / MARKER).write_text(marker_text)
+    before = snapshot(tmp_path)
+    with pytest.raises(OutputError, match=r"results folder '.*mine' holds files unicycle-cosim did not write"):
+        with Staged(target, "results folder"):
+            raise AssertionError("entered")
+    assert snapshot(tmp_path) == before and len(list(tmp_path.iterdir())) == 1
+
+
+@pytest.mark.parametrize("where", [".", "..", "cwd-absolute", "/", "home"])
+def test_working_directory_its_parents_home_and_root_are_refused(tmp_path, monkeypatch, where):
+    work = tmp_path / "home" / "work"
+    work.mkdir(parents=True)
+    monkeypatch.chdir(work)
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    target = {"cwd-absolute": str(work), "home": str(Path.home())}.get(where, where)
+    with pytest.raises(OutputError, match="working directory, one of its parents or the home folder"):
+        with Staged(target, "results folder"):
+            raise AssertionError("entered")
+    assert sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*")) == ["home", "home/work"]
+
+
+def test_the_home_folder_is_refused_even_when_empty_and_elsewhere(tmp_path, monkeypatch):
+    home = tmp_path / "elsewhere" / "me"
+    home.mkdir(parents=True)
+    monkeypatch.setenv("HOME", str(home))
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(OutputError, match="home folder"):
+        with Staged(home, "results folder"):
+            raise AssertionError("entered")
+
+
+def test_a_path_outside_the_root_is_refused(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    for target in ("results/../../escape", "results/../escape", "results", "/tmp/escape"):
+        with pytest.raises(OutputError, match="does not lie inside results/"):
+            with Staged(target, "results folder", root="results"):
+                raise AssertionError("entered")
+    assert list(tmp_path.iterdir()) == []
+    with Staged("results/a/b-corrected", "results folder", root="results") as tmp:
+        (tmp / "x").write_text("x")
+    assert (tmp_path / "results" / "a" / "b-corrected" / "x").is_file()
+
+
+@pytest.mark.parametrize("case, rule", [
+    ("file-for-folder", "exists and is not a folder"),
+    ("under-a-file", "which is not a folder"),
+    ("proc", "cannot be created there"),
+])
+def test_impossible_folders_are_refused_before_anything_is_written(tmp_path, case, rule):
+    blocker = tmp_path / "blocker"
+    blocker.write_text("a user's file\n")
+    target = {"file-for-folder": blocker, "under-a-file": blocker / "sub" / "r", "proc": "/proc/unicycle/r"}[case]
+    with pytest.raises(OutputError, match=rule):
+        with Staged(target, "results folder"):
+            raise AssertionError("entered")
+    assert snapshot(tmp_path) == {"blocker": b"a user's file\n"}
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
+def test_a_read_only_folder_is_refused(tmp_path):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    try:
+        with pytest.raises(OutputError, match="cannot be created there"):
+            with Staged(ro / "r", "results folder"):
+                raise AssertionError("entered")
+    finally:
+        ro.chmod(0o755)
+    assert list(ro.iterdir()) == []
+
+
+def test_parent_folders_created_for_a_failed_write_are_removed(tmp_path):
+    with pytest.raises(RuntimeError):
+        with Staged(tmp_path / "a" / "b" / "r", "results folder"):
+            raise RuntimeError("failed")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_files_replace_only_the_tools_own_json(tmp_path):
+    target = tmp_path / "d.json"
+    with Staged(target, "design file", file=True) as tmp:
+        assert tmp.parent == tmp_path and tmp.name.startswith(".d.json.partial-")
+        tmp.write_text(json.dumps({"written_by": TOOL, "n": 1}))
+    umask = os.umask(0)
+    os.umask(umask)
+    assert owns_file(target) and target.stat().st_mode & 0o777 == 0o666 & ~umask  # not mkstemp's 0600
+    with Staged(target, "design file", file=True) as tmp:
+        tmp.write_text(json.dumps({"written_by": TOOL, "n": 2}))
+    assert json.loads(target.read_text())["n"] == 2
+    with pytest.raises(RuntimeError):
+        with Staged(target, "design file", file=True) as tmp:
+            tmp.write_text("half")
+            raise RuntimeError("failed")
+    assert json.loads(target.read_text())["n"] == 2
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.json"]
+
+
+@pytest.mark.parametrize("content", ["my own notes\n", '{"written_by": "someone"}', "[1, 2]", ""])
+def test_a_file_the_tool_did_not_write_needs_force(tmp_path, content):
+    target = tmp_path / "d.json"
+    target.write_text(content)
+    with pytest.raises(OutputError, match="did not write.*--force replaces it"):
+        with Staged(target, "design file", file=True):
+            raise AssertionError("entered")
+    assert target.read_text() == content and len(list(tmp_path.iterdir())) == 1
+    with Staged(target, "design file", file=True, force=True) as tmp:
+        tmp.write_text("{}")
+    assert target.read_text() == "{}"
+
+
+def test_a_folder_where_a_file_is_wanted_is_refused_even_with_force(tmp_path):
+    with pytest.raises(OutputError, match="exists and is not a file"):
+        with Staged(tmp_path, "design file", file=True, force=True):
+            raise AssertionError("entered")
+
+
+# ----------------------------------------------------------------------------------------------- run --out
+def test_run_out_refuses_a_folder_holding_a_users_files(tmp_path, capsys, nothing_runs):
+    mine = user_folder(tmp_path / "mine")
+    before = snapshot(tmp_path)
+    code, err = main(capsys, "run", *SHORT, "--out", mine)
+    assert code == EXIT_USAGE
+    assert one_line(err) == (f"unicycle-cosim: error: results folder '{mine}' holds files unicycle-cosim did not "
+                             f"write (no {MARKER} marker in it), so it is not replaced; choose a new or empty folder; "
+                             "nothing was written")
+    assert snapshot(tmp_path) == before
+
+
+@pytest.mark.parametrize("where", [".", "..", "~"])
+def test_run_out_refuses_the_working_directory_its_parent_and_home(tmp_path, capsys, monkeypatch, nothing_runs,
+                                                                   where):
+    work = tmp_path / "home" / "work"
+    work.mkdir(parents=True)
+    (work / "keep.txt").write_text("keep")
+    monkeypatch.chdir(work)
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    before = snapshot(tmp_path)
+    code, err = main(capsys, "run", *SHORT, "--out", os.path.expanduser(where))
+    assert code == EXIT_USAGE and "working directory, one of its parents or the home folder" in one_line(err)
+    assert snapshot(tmp_path) == before
+
+
+def test_run_replaces_its_own_results_and_keeps_them_through_a_failure(tmp_path, capsys, monkeypatch):
+    out = tmp_path / "r"
+    assert main(capsys, "run", *SHORT, "--out", out)[0] == EXIT_OK
+    assert main(capsys, "run", "--in-process", "--stop-time", "0.3", "--quiet", "--out", out)[0] == EXIT_OK
+    assert json.loads((out / "summary.json").read_text())["stop_time"] == 0.3
+    complete = snapshot(out)
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("disk full while plotting")
+
+    monkeypatch.setattr(api.plots, "plot_all", broken)
+    code, err = main(capsys, "run", *SHORT, "--out", out)
+    assert code == 1 and "disk full while plotting" in one_line(err)
+    assert snapshot(out) == complete
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]
+
+
+@pytest.mark.parametrize("case, rule", [
+    ("proc", "cannot be created there (no such file or directory)"),
+    ("under-a-file", "which is not a folder"),
+    ("file-for-folder", "exists and is not a folder"),
+])
+def test_run_out_impossible_is_exit_2_before_the_design(tmp_path, capsys, nothing_runs, case, rule):
+    blocker = tmp_path / "blocker"
+    blocker.write_text("x")
+    out = {"proc": "/proc/unicycle/r", "under-a-file": blocker / "r", "file-for-folder": blocker}[case]
+    code, err = main(capsys, "run", *SHORT, "--out", out)
+    assert code == EXIT_USAGE
+    line = one_line(err)
+    assert line.startswith(f"unicycle-cosim: error: results folder '{out}' ") and rule in line, line
+    assert snapshot(tmp_path) == {"blocker": b"x"}
+
+
+def test_default_results_folder_stays_inside_results_for_any_scenario_name(tmp_path, capsys, monkeypatch,
+                                                                            nothing_runs):
+    """A scenario name that slipped through validation cannot make the default output escape results/."""
+    work = tmp_path / "a" / "b"
+    work.mkdir(parents=True)
+    monkeypatch.chdir(work)
+    evil = dataclasses.replace(Scenario.preset("paper"), name="../../escape")
+    monkeypatch.setattr(cli, "resolve_scenario", lambda _: evil)
+    for argv in (["run", *SHORT], ["design", "--quiet"]):
+        code, err = main(capsys, *argv)
+        assert code == EXIT_USAGE and "does not lie inside results/" in one_line(err), err
+    assert sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*")) == ["a", "a/b"]
+
+
+def test_default_results_folder_is_under_results(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(capsys, "run", *SHORT)[0] == EXIT_OK
+    assert owns_folder(tmp_path / "results") and owns_folder(tmp_path / "results" / "paper-corrected")
+    assert (tmp_path / "results" / "paper-corrected" / "summary.json").is_file()
+    # the design command writes into the same folder, which a later run replaces as a whole
+    assert main(capsys, "design", "--quiet")[0] == EXIT_OK
+    assert main(capsys, "run", *SHORT)[0] == EXIT_OK
+
+
+# ----------------------------------------------------------------------------------------------- design --out
+def test_design_out_never_overwrites_a_users_file_without_force(tmp_path, capsys, nothing_runs):
+    mine = tmp_path / "design.json"
+    mine.write_text('{"my": "own design"}\n')
+    code, err = main(capsys, "design", "--out", mine, "--quiet")
+    assert code == EXIT_USAGE and "is a file unicycle-cosim did not write" in one_line(err)
+    assert mine.read_text() == '{"my": "own design"}\n' and len(list(tmp_path.iterdir())) == 1
+
+
+def test_design_out_replaces_its_own_file_and_with_force_a_users(tmp_path, capsys):
+    out = tmp_path / "d.json"
+    out.write_text("my notes\n")
+    assert main(capsys, "design", "--out", out, "--quiet", "--force")[0] == EXIT_OK
+    assert owns_file(out) and json.loads(out.read_text())["variant"] == "corrected"
+    assert main(capsys, "design", "--out", out, "--quiet", "--variant", "paper")[0] == EXIT_OK
+    assert json.loads(out.read_text())["variant"] == "paper"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.json"]
+
+
+@pytest.mark.parametrize("case, rule", [
+    ("folder", "exists and is not a file"),
+    ("under-a-file", "which is not a folder"),
+    ("proc", "cannot be created there"),
+])
+def test_design_out_impossible_is_exit_2_before_the_design(tmp_path, capsys, nothing_runs, case, rule):
+    blocker = tmp_path / "blocker"
+    blocker.write_text("x")
+    out = {"folder": tmp_path, "under-a-file": blocker / "d.json", "proc": "/proc/unicycle/d.json"}[case]
+    code, err = main(capsys, "design", "--out", out, "--quiet")
+    assert code == EXIT_USAGE and rule in one_line(err) and f"design file '{out}'" in err
+    assert snapshot(tmp_path) == {"blocker": b"x"}
+
+
+# ----------------------------------------------------------------------------------------------- build --out-dir and --fmu-dir
+def test_build_refuses_a_folder_holding_a_users_fmu(tmp_path, capsys, nothing_runs):
+    mine = tmp_path / "fmus"
+    mine.mkdir()
+    (mine / "UnicycleController.fmu").write_bytes(b"my own controller")
+    code, err = main(capsys, "build", "--out-dir", mine, "--quiet")
+    assert code == EXIT_USAGE and f"FMU folder '{mine}' holds files unicycle-cosim did not write" in one_line(err)
+    assert snapshot(tmp_path) == {"fmus/UnicycleController.fmu": b"my own controller"}
+
+
+@pytest.mark.parametrize("case, rule", [
+    ("proc", "cannot be created there"),
+    ("under-a-file", "which is not a folder"),
+    ("file-for-folder", "exists and is not a folder"),
+])
+def test_build_out_dir_impossible_is_exit_2_before_the_design(tmp_path, capsys, nothing_runs, case, rule):
+    blocker = tmp_path / "blocker"
+    blocker.write_text("x")
+    out = {"proc": "/proc/unicycle/fmus", "under-a-file": blocker / "fmus", "file-for-folder": blocker}[case]
+    code, err = main(capsys, "build", "--out-dir", out, "--quiet")
+    assert code == EXIT_USAGE and rule in one_line(err)
+    assert snapshot(tmp_path) == {"blocker": b"x"}
+
+
+def test_run_never_rebuilds_into_a_stale_folder_holding_a_users_fmu(tmp_path, capsys, monkeypatch):
+    """--fmu-dir with the user's own UnicycleController.fmu (no build stamp, so stale): refused, not rebuilt."""
+    def forbidden(*args, **kwargs):
+        raise AssertionError("an FMU was built")
+
+    monkeypatch.setattr(package, "build_fmu", forbidden)
+    mine = tmp_path / "fmus"
+    mine.mkdir()
+    (mine / "UnicycleController.fmu").write_bytes(b"my own controller")
+    out = tmp_path / "r"
+    code, err = main(capsys, "run", "--stop-time", "0.2", "--quiet", "--fmu-dir", mine, "--out", out)
+    assert code == EXIT_USAGE and f"FMU folder '{mine}' holds files unicycle-cosim did not write" in one_line(err)
+    assert snapshot(tmp_path) == {"fmus/UnicycleController.fmu": b"my own controller"}
