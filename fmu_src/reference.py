@@ -7,10 +7,17 @@ theta_d is the heading of p', continuous (unwrapped, theta_d = theta_d(0) + inte
 from __future__ import annotations
 
 import math
+import reprlib
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import minimize_scalar
+
+#: a signal whose grid values spread by at most this fraction of their magnitude is constant up to rounding
+_FLAT = 1e-13
+#: values within this fraction of the extremum tie with it (the earliest tie is reported)
+_TIE = 1e-12
+#: a refined extremum is located to within this in t [s] (or the spacing of floats at t, if coarser)
+_T_TOL = 1e-12
 
 
 @dataclass(frozen=True)
@@ -24,6 +31,55 @@ class ReferenceSample:
     omega: float
 
 
+@dataclass(frozen=True)
+class Extremum:
+    """The extremum of a reference signal over [0, horizon]: its earliest time, its value and the number of grid
+    cells that were refined to find it."""
+
+    t: float
+    value: float
+    refined: int
+
+
+def _minimum(t: np.ndarray, g: np.ndarray, slope: np.ndarray, signal) -> Extremum:
+    """The earliest global minimum of a smooth signal over [t[0], t[-1]], from its values ``g`` and slopes on the
+    grid ``t``; ``signal(times)`` returns (values, slopes) at any array of times.
+
+    A minimum between two grid points shows as a slope going from < 0 to > 0 in that cell; it is located by
+    bisection on the sign of the slope (vectorised over the cells), to ``_T_TOL`` in t.  Only the cells that can
+    reach the grid's best value are refined: in a cell where the slope rises monotonically, the signal lies above
+    the tangents at both ends, so it cannot dip below max(g_k - |g'_k| dt, g_k+1 - |g'_k+1| dt).  A signal that is
+    constant up to rounding (a circle's v_d and w_d) has its minimum everywhere: the earliest time, t[0], is taken.
+    A signal that is not finite somewhere reports its first non-finite value.
+    """
+    bad = ~np.isfinite(g)
+    if bad.any():
+        i = int(np.argmax(bad))
+        return Extremum(float(t[i]), float(g[i]), 0)
+    best = float(g.min())
+    if float(g.max()) - best <= _FLAT * float(np.abs(g).max()):
+        return Extremum(float(t[0]), best, 0)
+    dt = np.diff(t)
+    floor = np.maximum(g[:-1] - np.abs(slope[:-1]) * dt, g[1:] - np.abs(slope[1:]) * dt)
+    cells = np.nonzero((slope[:-1] < 0.0) & (slope[1:] > 0.0) & (floor <= best + _TIE * abs(best)))[0]
+    lo, hi = t[cells], t[cells + 1]
+    if cells.size:
+        for _ in range(int(math.ceil(math.log2(max(float(dt.max()), _T_TOL) / _T_TOL)))):
+            mid = 0.5 * (lo + hi)
+            falling = signal(mid)[1] < 0.0
+            lo, hi = np.where(falling, mid, lo), np.where(falling, hi, mid)
+    t_all = np.concatenate([t, 0.5 * (lo + hi)])
+    g_all = np.concatenate([g, signal(t_all[t.size:])[0]])
+    best = float(g_all.min())
+    ties = np.nonzero(g_all <= best + _TIE * abs(best))[0]
+    return Extremum(float(t_all[ties].min()), best, int(cells.size))
+
+
+def _grid(horizon: float, dt: float) -> np.ndarray:
+    """Equally spaced times from 0 to ``horizon`` inclusive, spaced by at most ``dt``."""
+    return np.linspace(0.0, horizon, max(1, int(math.ceil(horizon / dt - 1e-9))) + 1)
+
+
 class _Reference:
     """Shared machinery: derived signals and the continuous heading.  Subclasses define ``_derivatives``."""
 
@@ -34,11 +90,11 @@ class _Reference:
         self._cache = [0.0, self._heading_at(0.0)]  # (t, theta_d) last unwrapped; a memo, not a field
 
     def _derivatives(self, t, m=math):
-        """Return (x, y, x', y', x'', y'') at t; ``m`` is ``math`` for scalars or ``numpy`` for arrays."""
+        """Return (x, y, x', y', x'', y'', x''', y''') at t; ``m`` is ``math`` for scalars or ``numpy`` for arrays."""
         raise NotImplementedError
 
     def _heading_at(self, t: float) -> float:
-        _, _, dx, dy, _, _ = self._derivatives(t)
+        _, _, dx, dy, *_ = self._derivatives(t)
         return math.atan2(dy, dx)
 
     def _unwrapped_heading(self, t: float) -> float:
@@ -55,7 +111,7 @@ class _Reference:
 
     def sample(self, t: float) -> ReferenceSample:
         """The reference at time t (eq. (3) signals)."""
-        x, y, dx, dy, ddx, ddy = self._derivatives(t)
+        x, y, dx, dy, ddx, ddy, _, _ = self._derivatives(t)
         speed2 = dx * dx + dy * dy
         return ReferenceSample(
             x=x,
@@ -65,48 +121,60 @@ class _Reference:
             omega=(dx * ddy - dy * ddx) / speed2,
         )
 
-    def speed_and_turn_rate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Vectorised v_d(t) and w_d(t) on an array of times (w_d is inf where v_d = 0)."""
-        _, _, dx, dy, ddx, ddy = self._derivatives(np.asarray(t, dtype=float), np)
-        speed2 = dx * dx + dy * dy
-        with np.errstate(divide="ignore", invalid="ignore"):
+    def kinematics(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Vectorised v_d, v_d', w_d, w_d' on an array of times (w_d is inf where v_d = 0).
+
+        With S = x'^2 + y'^2 and N = x'y'' - y'x'': v_d' = (x'x'' + y'y'')/v_d and w_d' = (N' - w_d S')/S,
+        N' = x'y''' - y'x''' (the derivatives of v_d and w_d of (3)).
+        """
+        with np.errstate(all="ignore"):
+            _, _, dx, dy, ddx, ddy, dddx, dddy = self._derivatives(np.asarray(t, dtype=float), np)
+            speed2 = dx * dx + dy * dy
+            half_dspeed2 = dx * ddx + dy * ddy
+            v = np.sqrt(speed2)
             w = np.where(speed2 > 0.0, (dx * ddy - dy * ddx) / np.where(speed2 > 0.0, speed2, 1.0), np.inf)
-        return np.sqrt(speed2), w
+            return v, half_dspeed2 / v, w, (dx * dddy - dy * dddx - 2.0 * w * half_dspeed2) / speed2
 
     def positions(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Vectorised x_d(t), y_d(t)."""
-        x, y, *_ = self._derivatives(np.asarray(t, dtype=float), np)
+        with np.errstate(all="ignore"):
+            x, y, *_ = self._derivatives(np.asarray(t, dtype=float), np)
         return x, y
 
-    def _extremum(self, t: np.ndarray, values: np.ndarray, signal, maximise: bool) -> tuple[float, float]:
-        """The extremum of ``signal(t)`` over the grid's range: every grid-local extremum is refined between its
-        neighbours (bounded Brent), so an extremum between two grid points is not missed; earliest of ties."""
-        g = -values if maximise else values
-        inner = np.nonzero((g[1:-1] <= g[:-2]) & (g[1:-1] <= g[2:]))[0] + 1
-        best_t, best = float(t[int(np.argmin(g))]), float(np.min(g))
-        for i in inner:
-            res = minimize_scalar(lambda s: -signal(s) if maximise else signal(s), bounds=(t[i - 1], t[i + 1]),
-                                  method="bounded", options={"xatol": 1e-10})
-            if res.fun < best - 1e-12 or (abs(res.fun - best) <= 1e-9 and res.x < best_t):
-                best_t, best = float(res.x), float(res.fun)
-        return best_t, (-best if maximise else best)
+    def extrema(self, horizon: float, dt: float = 1e-3) -> dict[str, Extremum]:
+        """v_d min, v_d max and max |w_d| over [0, horizon], from a grid of step <= dt refined between grid points.
+
+        max |w_d| is inf if v_d reaches 0 on the grid (w_d is undefined there).
+        """
+        t = _grid(horizon, dt)
+        v, dv, w, dw = self.kinematics(t)
+
+        def speed(s, sign):
+            v, dv, _, _ = self.kinematics(s)
+            return sign * v, sign * dv
+
+        def neg_abs_turn(s):
+            _, _, w, dw = self.kinematics(s)
+            return -np.abs(w), -np.sign(w) * dw
+
+        with np.errstate(all="ignore"):  # overflow or 0 * inf in extreme parameters: the bounds show it
+            v_min = _minimum(t, v, dv, lambda s: speed(s, 1.0))
+            v_max = _minimum(t, -v, -dv, lambda s: speed(s, -1.0))
+            out = {"v_d_min": v_min, "v_d_max": Extremum(v_max.t, -v_max.value, v_max.refined)}
+            if np.all(np.isfinite(w)) and v_min.value > 0.0:
+                w_max = _minimum(t, -np.abs(w), -np.sign(w) * dw, neg_abs_turn)
+                out["omega_d_max"] = Extremum(w_max.t, -w_max.value, w_max.refined)
+            else:
+                out["omega_d_max"] = Extremum(v_min.t, math.inf, 0)
+        return out
 
     def bounds(self, horizon: float, dt: float = 1e-3) -> dict:
-        """v_d min/max and max |w_d| over [0, horizon], with where they occur (grid of step dt, refined)."""
-        t = np.arange(0.0, horizon + 0.5 * dt, dt)
-        v, w = self.speed_and_turn_rate(t)
-        speed = lambda s: float(self.speed_and_turn_rate(np.array([s]))[0][0])  # noqa: E731
-        turn = lambda s: float(abs(self.speed_and_turn_rate(np.array([s]))[1][0]))  # noqa: E731
-        t_vmin, v_min = self._extremum(t, v, speed, maximise=False)
-        t_vmax, v_max = self._extremum(t, v, speed, maximise=True)
-        if np.all(np.isfinite(w)) and v_min > 0.0:
-            t_wmax, w_max = self._extremum(t, np.abs(w), turn, maximise=True)
-        else:
-            t_wmax, w_max = t_vmin, float("inf")
-        x, y = self.positions(t)
+        """v_d min/max and max |w_d| over [0, horizon] with where they occur (earliest of ties), see ``extrema``;
+        and max |x_d|, |y_d| on the grid."""
+        ext = self.extrema(horizon, dt)
+        x, y = self.positions(_grid(horizon, dt))
         return {
-            "v_d_min": v_min, "v_d_max": v_max, "omega_d_max": w_max,
-            "t_v_d_min": t_vmin, "t_v_d_max": t_vmax, "t_omega_d_max": t_wmax,
+            **{key: e.value for key, e in ext.items()}, **{f"t_{key}": e.t for key, e in ext.items()},
             "x_d_abs_max": float(np.max(np.abs(x))), "y_d_abs_max": float(np.max(np.abs(y))),
         }
 
@@ -132,6 +200,8 @@ class FigureEight(_Reference):
             ay * wy * cyt,
             -ax * wx * wx * cxt,
             -ay * wy * wy * syt,
+            ax * wx * wx * wx * sxt,
+            -ay * wy * wy * wy * cyt,
         )
 
     def to_dict(self) -> dict:
@@ -151,7 +221,8 @@ class Circle(_Reference):
     def _derivatives(self, t, m=math):
         r, w = self.radius, self.omega
         c, s = m.cos(w * t + self.phase), m.sin(w * t + self.phase)
-        return (self.cx + r * c, self.cy + r * s, -r * w * s, r * w * c, -r * w * w * c, -r * w * w * s)
+        return (self.cx + r * c, self.cy + r * s, -r * w * s, r * w * c, -r * w * w * c, -r * w * w * s,
+                r * w * w * w * s, -r * w * w * w * c)
 
     def to_dict(self) -> dict:
         return {"kind": "circle", "radius": self.radius, "omega": self.omega, "phase": self.phase,
@@ -161,25 +232,47 @@ class Circle(_Reference):
 _KINDS = {"figure_eight": FigureEight, "circle": Circle}
 
 
+def _finite(value) -> float | None:
+    """``value`` as a float if it is a finite int or float (not a bool), else None."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    try:
+        number = float(value)
+    except OverflowError:  # an int beyond the float range
+        return None
+    return number if math.isfinite(number) else None
+
+
 def reference_from_dict(data: dict, name: str = "reference"):
-    """Build a reference from ``{"kind": "figure_eight"|"circle", <parameters>}``; bad keys raise ``ValueError``."""
+    """Build a reference from ``{"kind": "figure_eight"|"circle", <parameters>}``; bad input raises ``ValueError``
+    naming the field and the rule (a reference must move: v_d = 0 for all t is refused)."""
     if not isinstance(data, dict) or "kind" not in data:
         raise ValueError(f"{name}: expected a table with a 'kind' key ({', '.join(_KINDS)})")
     kind = data["kind"]
-    if kind not in _KINDS:
-        raise ValueError(f"{name}.kind: unknown reference kind {kind!r}; expected one of {', '.join(_KINDS)}")
+    if not isinstance(kind, str) or kind not in _KINDS:
+        raise ValueError(f"{name}.kind: unknown reference kind {reprlib.repr(kind)}; expected one of "
+                         f"{', '.join(_KINDS)}")
     cls = _KINDS[kind]
     allowed = {f for f in cls.__dataclass_fields__ if not f.startswith("_")}
     unknown = set(data) - allowed - {"kind"}
     if unknown:
-        raise ValueError(f"{name}: unknown key(s) {', '.join(sorted(unknown))} for kind {kind!r}")
+        raise ValueError(f"{name}: unknown key(s) {', '.join(sorted(map(reprlib.repr, unknown)))} for kind {kind!r}")
     kwargs = {}
     for key, value in data.items():
         if key == "kind":
             continue
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ValueError(f"{name}.{key} must be a finite number, got {value!r}")
-        kwargs[key] = float(value)
-    if kind == "circle" and (kwargs.get("radius", 1.0) <= 0.0 or kwargs.get("omega", 0.3) == 0.0):
-        raise ValueError(f"{name}: a circle needs radius > 0 and omega != 0 so that v_d > 0")
-    return cls(**kwargs)
+        number = _finite(value)
+        if number is None:
+            shown = (reprlib.repr(value) if isinstance(value, float) else "an integer beyond the float range"
+                     if isinstance(value, int) and not isinstance(value, bool) else type(value).__name__)
+            raise ValueError(f"{name}.{key} must be a finite number, got {shown}")
+        kwargs[key] = number
+    ref = cls(**kwargs)
+    if kind == "circle" and not ref.radius > 0.0:
+        raise ValueError(f"{name}.radius must be > 0 so that v_d = radius |omega| > 0, got {ref.radius:g}")
+    if kind == "circle" and ref.omega == 0.0:
+        raise ValueError(f"{name}.omega must be != 0 so that v_d = radius |omega| > 0")
+    if kind == "figure_eight" and 0.0 in (ref.ax, ref.wx) and 0.0 in (ref.ay, ref.wy):
+        raise ValueError(f"{name}: a figure_eight with ax*wx = ay*wy = 0 stands still (v_d = 0 for all t); "
+                         f"needs {name}.wx != 0 and {name}.ax != 0, or {name}.wy != 0 and {name}.ay != 0")
+    return ref

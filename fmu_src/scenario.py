@@ -1,13 +1,16 @@
 """Scenario: the sets, perturbations, reference and tuning of Section V, loaded from TOML and validated.
 
-Every value is checked on load; an invalid one raises ``ScenarioError`` naming the field and the rule.  The
-reference bounds (v_d min/max, max |w_d|) are computed from the trajectory over [0, stop_time], never typed in.
+Every value is checked on load; an invalid one raises ``ScenarioError`` naming the field (or the file) and the rule,
+whatever the input (wrong types at any level, huge or tiny numbers, deep nesting, unknown keys, bytes that are not
+UTF-8).  The limits below protect the machine and are checked before any work starts.  The reference bounds (v_d
+min/max, max |w_d|) are computed from the trajectory over [0, stop_time], never typed in.
 """
 
 from __future__ import annotations
 
-import copy
 import math
+import re
+import reprlib
 import tomllib
 from dataclasses import dataclass
 from importlib import resources
@@ -17,9 +20,44 @@ from plant_model.perturbations import Perturbation, check_admissible, perturbati
 
 from .reference import reference_from_dict
 
+MAX_HORIZON = 200
+"""Largest MPC horizon N (``mpc.horizon``); the MPC's problem grows with N, the paper uses N = 5."""
+
+MAX_SAMPLES = 10_000_000
+"""Largest number of simulation steps ``stop_time / step_size`` (about 2.8 h of simulated time at 1 ms)."""
+
+MAX_MAGNITUDE = 1e9
+"""Largest magnitude of any real-valued field, so that products of a few fields stay far inside the float range."""
+
+MAX_FILE_BYTES = 1_000_000
+"""Largest scenario file read [bytes]; ``scenarios/paper.toml`` has under 2 kB."""
+
+MAX_NAME_LENGTH = 64
+"""Longest scenario ``name``; the name becomes part of the default output folder ``results/<name>-<variant>``."""
+
+MAX_BOUNDS_GRID = 2 ** 20
+"""Most grid points for the reference bounds (``bounds_grid_step``): the step is min(step_size, 1 ms), coarsened only
+if stop_time needs more points than this (never beyond step_size, by MAX_SAMPLES); extrema between grid points are
+refined anyway."""
+
+#: the name rule: letters, digits, '-', '_', '.'; '.' and '..' are refused separately
+_NAME = re.compile(r"[A-Za-z0-9._-]+")
+#: largest PiecewiseConstantRandom seed: TOML integers are signed 64-bit
+_MAX_SEED = 2 ** 63 - 1
+
 
 class ScenarioError(ValueError):
     """An invalid scenario value; the message names the field and the rule it breaks."""
+
+
+class _Short(reprlib.Repr):
+    """A short repr of user values for messages: deep or long containers and huge integers are abbreviated."""
+
+    def repr_int(self, x, level):
+        return super().repr_int(x, level) if abs(x) < 10 ** 20 else f"<an integer of {x.bit_length()} bits>"
+
+
+_show = _Short().repr
 
 
 _SCHEMA = {
@@ -40,10 +78,13 @@ _SCHEMA = {
 
 
 def _number(path: str, value, integer: bool = False) -> float:
+    """``value`` as a float (an int if ``integer``): a finite number of magnitude at most ``MAX_MAGNITUDE``."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ScenarioError(f"{path}: expected a number, got {value!r}")
-    if not math.isfinite(value):
+        raise ScenarioError(f"{path}: expected a number, got {_show(value)}")
+    if isinstance(value, float) and not math.isfinite(value):
         raise ScenarioError(f"{path}: must be finite, got {value!r}")
+    if abs(value) > MAX_MAGNITUDE:
+        raise ScenarioError(f"{path}: magnitude must be at most {MAX_MAGNITUDE:g}, got {_show(value)}")
     if integer and int(value) != value:
         raise ScenarioError(f"{path}: must be an integer, got {value!r}")
     return int(value) if integer else float(value)
@@ -51,7 +92,7 @@ def _number(path: str, value, integer: bool = False) -> float:
 
 def _interval(path: str, value) -> tuple[float, float]:
     if not isinstance(value, list) or len(value) != 2:
-        raise ScenarioError(f"{path}: expected [lower, upper], got {value!r}")
+        raise ScenarioError(f"{path}: expected [lower, upper], got {_show(value)}")
     lo, hi = (_number(f"{path}[{i}]", v) for i, v in enumerate(value))
     if not lo < hi:
         raise ScenarioError(f"{path}: the set is empty or inverted (lower {lo:g} must be < upper {hi:g})")
@@ -59,14 +100,106 @@ def _interval(path: str, value) -> tuple[float, float]:
 
 
 def _check_keys(path: str, data: dict, schema: dict) -> None:
+    where = path or "scenario"
     unknown = set(data) - set(schema)
     if unknown:
-        where = f"{path}: " if path else ""
-        raise ScenarioError(f"{where}unknown key(s) {', '.join(sorted(unknown))}; allowed: {', '.join(schema)}")
+        raise ScenarioError(f"{where}: unknown key(s) {', '.join(sorted(map(_show, unknown)))}; "
+                            f"allowed: {', '.join(schema)}")
     missing = [k for k in schema if k not in data]
     if missing:
-        where = f"{path}: " if path else ""
-        raise ScenarioError(f"{where}missing key(s) {', '.join(missing)}")
+        raise ScenarioError(f"{where}: missing key(s) {', '.join(missing)}")
+
+
+def _check_name(name) -> str:
+    """The scenario name: 1 to MAX_NAME_LENGTH letters, digits, '-', '_', '.'; not '.' or '..' (it names a folder)."""
+    if not isinstance(name, str) or len(name) > MAX_NAME_LENGTH or not _NAME.fullmatch(name) or name in (".", ".."):
+        raise ScenarioError(f"name: must be 1 to {MAX_NAME_LENGTH} letters, digits, '-', '_' or '.' (and not '.' or "
+                            f"'..'), as it becomes part of the output folder, got {_show(name)}")
+    return name
+
+
+def _check_steps(stop_time: float, step_size: float) -> None:
+    """stop_time is a whole number of steps, at most MAX_SAMPLES of them."""
+    steps = stop_time / step_size
+    if steps > MAX_SAMPLES:
+        raise ScenarioError(f"stop_time: stop_time / step_size = {steps:.4g} steps exceeds the limit of {MAX_SAMPLES} "
+                            f"(MAX_SAMPLES)")
+    n = round(steps)
+    if abs(steps - n) > 1e-6:
+        lo, hi = math.floor(steps), math.ceil(steps)
+        raise ScenarioError(f"stop_time: {stop_time:g} s is not a whole number of steps of step_size = {step_size:g} s "
+                            f"({steps:.6g} steps); use stop_time = {lo * step_size:.12g} or {hi * step_size:.12g} s, or "
+                            f"step_size = {stop_time / lo:.12g} or {stop_time / hi:.12g} s")
+
+
+def _perturbation(field: str, table, d_max: float, stop_time: float) -> Perturbation:
+    """The profile of ``perturbations.d1`` or ``d2``: built by ``plant_model.perturbations``, whose errors are
+    reported as ``ScenarioError`` naming ``field``; its values are numbers (a seed an integer in [0, 2**63)) and
+    it must be finite on [0, stop_time], so that the plant can evaluate it at every step."""
+    if isinstance(table, dict):
+        for key, value in table.items():
+            path = f"{field}.{_show(key) if not isinstance(key, str) else key}"
+            if not isinstance(key, str):
+                raise ScenarioError(f"{path}: keys must be strings")
+            if key == "kind":
+                if not isinstance(value, str):
+                    raise ScenarioError(f"{path}: expected a string naming the kind, got {_show(value)}")
+            elif key == "seed":
+                if (isinstance(value, bool) or not isinstance(value, (int, float))
+                        or not (isinstance(value, int) or value.is_integer()) or not 0 <= value <= _MAX_SEED):
+                    raise ScenarioError(f"{path}: must be an integer in [0, 2**63), got {_show(value)}")
+            else:
+                _number(path, value)
+    try:
+        profile = perturbation_from_dict(table, field)
+        check_admissible(profile, d_max, field)
+    except (ValueError, TypeError, ArithmeticError) as exc:
+        message = str(exc)
+        raise ScenarioError(message if message.startswith(field) else f"{field}: {message}") from None
+    try:
+        finite = all(math.isfinite(profile(t)) for t in (0.0, stop_time))
+    except (ValueError, ArithmeticError):
+        finite = False
+    if not finite:
+        raise ScenarioError(f"{field}: must be finite at every t in [0, stop_time] but cannot be evaluated at "
+                            f"t = {stop_time:g} s (its frequency * t or t / hold overflows)")
+    return profile
+
+
+def _read_toml(path: Path) -> dict:
+    """The table in a TOML file; every way the file can be unusable raises ``ScenarioError`` naming it."""
+    try:
+        if path.is_dir():
+            raise ScenarioError(f"{path}: is a directory, not a scenario file (give the path of a .toml file)")
+        if not path.exists():
+            raise ScenarioError(f"scenario file not found: {path}")
+        if not path.is_file():
+            raise ScenarioError(f"{path}: is not a regular file, so it cannot be a scenario file")
+        with path.open("rb") as f:
+            raw = f.read(MAX_FILE_BYTES + 1)
+    except ScenarioError:
+        raise
+    except PermissionError:
+        raise ScenarioError(f"{path}: cannot be read (permission denied)") from None
+    except (OSError, ValueError) as exc:  # e.g. a name too long, or with a NUL byte
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise ScenarioError(f"{_show(str(path))}: cannot be read as a scenario file ({reason})") from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise ScenarioError(f"{path}: is larger than {MAX_FILE_BYTES} bytes (MAX_FILE_BYTES), too large for a "
+                            f"scenario file")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path}: is not UTF-8 text (byte {raw[exc.start]:#04x} at offset {exc.start}), as TOML "
+                            f"requires") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML ({exc})") from None
+    except ValueError:  # int() refuses more than sys.get_int_max_str_digits() digits
+        raise ScenarioError(f"{path}: cannot be read as TOML (an integer has too many digits)") from None
+    except RecursionError:
+        raise ScenarioError(f"{path}: cannot be read as TOML (arrays or tables nested too deeply)") from None
 
 
 @dataclass(frozen=True)
@@ -100,19 +233,18 @@ class Scenario:
     # ----------------------------------------------------------------- construction
     @classmethod
     def from_dict(cls, data: dict) -> "Scenario":
-        """Validate a nested dict (the TOML layout of ``scenarios/paper.toml``)."""
+        """Validate a nested dict (the TOML layout of ``scenarios/paper.toml``); the input is not modified."""
         if not isinstance(data, dict):
-            raise ScenarioError("scenario: expected a table")
-        data = copy.deepcopy(data)
+            raise ScenarioError(f"scenario: expected a table, got {type(data).__name__}")
         _check_keys("", data, _SCHEMA)
         for section, spec in _SCHEMA.items():
             if isinstance(spec, dict):
                 if not isinstance(data[section], dict):
-                    raise ScenarioError(f"{section}: expected a table")
+                    raise ScenarioError(f"{section}: expected a table, got {_show(data[section])}")
                 _check_keys(section, data[section], spec)
-        for key in ("name", "description"):
-            if not isinstance(data[key], str) or (key == "name" and not data[key].strip()):
-                raise ScenarioError(f"{key}: expected a non-empty string")
+        name = _check_name(data["name"])
+        if not isinstance(data["description"], str):
+            raise ScenarioError(f"description: expected a string, got {_show(data['description'])}")
 
         stop_time = _number("stop_time", data["stop_time"])
         step_size = _number("step_size", data["step_size"])
@@ -122,6 +254,7 @@ class Scenario:
             raise ScenarioError(f"step_size: must be > 0, got {step_size:g}")
         if step_size > stop_time:
             raise ScenarioError(f"step_size: must not exceed stop_time ({stop_time:g}), got {step_size:g}")
+        _check_steps(stop_time, step_size)
 
         ws, act = data["workspace"], data["actuators"]
         x_set, y_set = _interval("workspace.x", ws["x"]), _interval("workspace.y", ws["y"])
@@ -134,25 +267,19 @@ class Scenario:
         d_max = _number("perturbations.d_max", pert["d_max"])
         if not 0.0 < d_max < 1.0:
             raise ScenarioError(f"perturbations.d_max: must satisfy 0 < d_max < 1, got {d_max:g}")
-        profiles = []
-        for key in ("d1", "d2"):
-            try:
-                profile = perturbation_from_dict(pert[key], f"perturbations.{key}")
-                check_admissible(profile, d_max, f"perturbations.{key}")
-            except ScenarioError:
-                raise
-            except ValueError as exc:
-                raise ScenarioError(str(exc)) from None
-            profiles.append(profile)
+        profiles = [_perturbation(f"perturbations.{key}", pert[key], d_max, stop_time) for key in ("d1", "d2")]
 
         try:
             reference = reference_from_dict(data["reference"], "reference")
         except ValueError as exc:
             raise ScenarioError(str(exc)) from None
+        for key, value in data["reference"].items():
+            if key != "kind":
+                _number(f"reference.{key}", value)
 
         ini = data["initial"]
         if not isinstance(ini["pose"], list) or len(ini["pose"]) != 3:
-            raise ScenarioError(f"initial.pose: expected [x0, y0, theta0], got {ini['pose']!r}")
+            raise ScenarioError(f"initial.pose: expected [x0, y0, theta0], got {_show(ini['pose'])}")
         pose0 = tuple(_number(f"initial.pose[{i}]", p) for i, p in enumerate(ini["pose"]))
         if not (x_set[0] <= pose0[0] <= x_set[1] and y_set[0] <= pose0[1] <= y_set[1]):
             raise ScenarioError(f"initial.pose: (x0, y0) = ({pose0[0]:g}, {pose0[1]:g}) lies outside the workspace")
@@ -166,8 +293,8 @@ class Scenario:
 
         mpc = data["mpc"]
         horizon = _number("mpc.horizon", mpc["horizon"], integer=True)
-        if horizon < 1:
-            raise ScenarioError(f"mpc.horizon: N must be >= 1, got {horizon}")
+        if not 1 <= horizon <= MAX_HORIZON:
+            raise ScenarioError(f"mpc.horizon: N must lie in [1, {MAX_HORIZON}] (MAX_HORIZON), got {horizon}")
         pred_step = _number("mpc.prediction_step", mpc["prediction_step"])
         app_time = _number("mpc.application_time", mpc["application_time"])
         if pred_step <= 0:
@@ -182,10 +309,13 @@ class Scenario:
         weights = {}
         for key, size in (("W0", 6), ("W1", 6), ("W2", 2)):
             w = mpc[key]
-            diag = [w] * size if not isinstance(w, list) else w
-            if len(diag) != size:
-                raise ScenarioError(f"mpc.{key}: expected a number or a list of {size} diagonal entries")
-            diag = tuple(_number(f"mpc.{key}", v) for v in diag)
+            if isinstance(w, list):
+                if len(w) != size:
+                    raise ScenarioError(f"mpc.{key}: expected a number or a list of {size} diagonal entries, "
+                                        f"got a list of {len(w)}")
+                diag = tuple(_number(f"mpc.{key}[{i}]", v) for i, v in enumerate(w))
+            else:
+                diag = (_number(f"mpc.{key}", w),) * size
             if min(diag) < 0:
                 raise ScenarioError(f"mpc.{key}: weights must be >= 0 (Problem 1), got {diag}")
             weights[key] = diag
@@ -194,19 +324,19 @@ class Scenario:
         if epsilon <= 0:
             raise ScenarioError(f"switching.epsilon: must be > 0, eq. (22), got {epsilon:g}")
 
-        bounds = reference.bounds(stop_time, min(step_size, 1e-3))
-        if bounds["v_d_min"] <= 1e-6 * bounds["v_d_max"]:
+        bounds = reference.bounds(stop_time, bounds_grid_step(stop_time, step_size))
+        if not bounds["v_d_min"] > 1e-6 * bounds["v_d_max"]:
             raise ScenarioError(f"reference: v_d must be > 0 everywhere on [0, stop_time] (above 1e-6 v_d,max); it reaches "
                                 f"{bounds['v_d_min']:g} at t = {bounds['t_v_d_min']:g} s")
-        if bounds["v_d_max"] > min(-v_set[0], v_set[1]):
+        if not bounds["v_d_max"] <= min(-v_set[0], v_set[1]):
             raise ScenarioError(f"reference: v_d reaches {bounds['v_d_max']:g}, outside actuators.v")
-        if bounds["omega_d_max"] > min(-w_set[0], w_set[1]):
+        if not bounds["omega_d_max"] <= min(-w_set[0], w_set[1]):
             raise ScenarioError(f"reference: |w_d| reaches {bounds['omega_d_max']:g}, outside actuators.omega")
-        if bounds["x_d_abs_max"] > min(-x_set[0], x_set[1]) or bounds["y_d_abs_max"] > min(-y_set[0], y_set[1]):
+        if not (bounds["x_d_abs_max"] <= min(-x_set[0], x_set[1]) and bounds["y_d_abs_max"] <= min(-y_set[0], y_set[1])):
             raise ScenarioError("reference: the trajectory leaves the workspace (Section III assumes it stays inside)")
 
         return cls(
-            name=data["name"], description=data["description"], stop_time=stop_time, step_size=step_size,
+            name=name, description=data["description"], stop_time=stop_time, step_size=step_size,
             x_set=x_set, y_set=y_set, v_set=v_set, omega_set=w_set, d_max=d_max, d1=profiles[0],
             d2=profiles[1], reference_spec=dict(data["reference"]), pose0=pose0,
             interval_half_width=half_width, gamma=gamma, horizon=horizon, prediction_step=pred_step,
@@ -216,31 +346,27 @@ class Scenario:
 
     @classmethod
     def from_toml(cls, path: str | Path) -> "Scenario":
-        """Load and validate a TOML scenario file."""
-        path = Path(path)
-        try:
-            data = tomllib.loads(path.read_text())
-        except FileNotFoundError:
-            raise ScenarioError(f"scenario file not found: {path}") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ScenarioError(f"{path}: not valid TOML ({exc})") from None
-        return cls.from_dict(data)
+        """Load and validate a TOML scenario file (UTF-8, at most ``MAX_FILE_BYTES``)."""
+        return cls.from_dict(_read_toml(Path(path)))
 
     @classmethod
     def preset(cls, name: str = "paper") -> "Scenario":
         """A scenario shipped with the package (``fmu_src/scenarios/<name>.toml``)."""
         available = preset_names()
         if name not in available:
-            raise ScenarioError(f"unknown scenario preset {name!r}; available: {', '.join(available)}")
+            raise ScenarioError(f"unknown scenario preset {_show(name)}; available: {', '.join(available)}")
         return cls.from_dict(tomllib.loads(resources.files(__package__).joinpath(f"scenarios/{name}.toml").read_text()))
 
     @classmethod
     def load(cls, name_or_path: str | Path) -> "Scenario":
-        """A preset name, or a path to a TOML file."""
+        """A path to a TOML file if ``name_or_path`` ends in .toml, contains a '/' or exists (a directory is an
+        error naming it), else a preset name."""
         text = str(name_or_path)
-        if text.endswith(".toml") or Path(text).exists():
-            return cls.from_toml(text)
-        return cls.preset(text)
+        try:
+            is_path = text.endswith(".toml") or "/" in text or Path(text).exists()
+        except (OSError, ValueError):  # not even a valid file name: let from_toml report it
+            is_path = True
+        return cls.from_toml(text) if is_path else cls.preset(text)
 
     def replace(self, **changes) -> "Scenario":
         """A new validated scenario with some TOML-level fields changed, e.g. ``replace(initial={"pose": [...]})``."""
@@ -284,6 +410,11 @@ class Scenario:
                     "W2": weight(self.W2)},
             "switching": {"epsilon": self.epsilon},
         }
+
+
+def bounds_grid_step(stop_time: float, step_size: float) -> float:
+    """The grid step of the reference bounds: min(step_size, 1 ms), or stop_time / MAX_BOUNDS_GRID if coarser."""
+    return max(min(step_size, 1e-3), stop_time / MAX_BOUNDS_GRID)
 
 
 def preset_names() -> list[str]:
