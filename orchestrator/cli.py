@@ -25,7 +25,7 @@ import sys
 import warnings
 from pathlib import Path
 
-from fmu_src.design import DEFAULT_VARIANT, VARIANTS, DesignError, design as make_design, describe_failures
+from fmu_src.design import DEFAULT_VARIANT, VARIANTS, DesignError, describe_failures, design as make_design
 from fmu_src.outputs import Staged
 from fmu_src.scenario import ScenarioError
 

@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from fmu_src.fmi.package import STAMP, build_all, ensure_built, is_current
+from fmu_src.outputs import MARKER
 from fmu_src.scenario import Scenario
 from orchestrator import cli
 
@@ -100,11 +101,12 @@ def tight_fmus(tmp_path_factory, tight) -> Path:
 
 @pytest.fixture
 def corrupt_dir(built, paper, tmp_path) -> Path:
-    """A current build-stamp.json and real reference and controller FMUs, but a corrupt UnicyclePlant.fmu."""
+    """A folder the tool wrote (marker) with a current build-stamp.json and real reference and controller FMUs, but
+    a corrupt UnicyclePlant.fmu."""
     d = tmp_path / "corrupt-fmus"
     d.mkdir()
     ensure_built(paper, "corrected", built)  # refresh the stamp if the sources changed meanwhile
-    for name in (STAMP, *NAMES[:2]):
+    for name in (MARKER, STAMP, *NAMES[:2]):
         shutil.copy2(built / name, d / name)
     (d / "UnicyclePlant.fmu").write_bytes(corrupt_bytes())
     assert is_current(paper, "corrected", d)
@@ -205,9 +207,10 @@ def test_malformed_scenario_exits_2_from_the_shell(paper, built, tmp_path):
 
 
 @pytest.mark.parametrize("args, expected", [
-    (("--step", -1), "need 0 < step <= stop_time"),
-    (("--stop-time", 0), "need 0 < step <= stop_time"),
-    (("--step", 5), "need 0 < step <= stop_time"),
+    (("--step", -1), "step_size: must be > 0"),
+    (("--stop-time", 0), "stop_time: must be > 0"),
+    (("--step", 5), "step_size: must not exceed stop_time"),
+    (("--step", 0.1), "mpc.application_time: h must be >= step_size"),
     (("--master", "newton"), "invalid choice"),
     (("--variant", "nope"), "invalid choice"),
     (("--stop-time", "soon"), "invalid float value"),
@@ -257,15 +260,31 @@ def test_missing_fmu_is_rebuilt(capsys, corrupt_dir, tmp_path):
     assert json.loads((out / "summary.json").read_text())["constraints"]["satisfied"] is True
 
 
-def test_unusable_fmu_folder_exits_1(capsys, tmp_path):
-    """--fmu-dir names a regular file: the FMUs can be neither found nor built."""
+def test_fmu_folder_that_is_a_file_exits_2(capsys, tmp_path):
+    """--fmu-dir names a regular file: the user's input, refused before anything is built."""
     blocker = tmp_path / "not-a-folder"
     blocker.write_text("")
     out = tmp_path / "res"
     code, _, err = main(capsys, "run", "--stop-time", 2, "--fmu-dir", blocker, "--out", out, "--quiet")
-    assert code == 1
-    assert len(err.strip().splitlines()) == 1 and err.startswith("unicycle-cosim: error: ")
+    assert code == 2
+    assert err.strip().splitlines() == [f"unicycle-cosim: error: FMU folder '{blocker}' exists and is not a folder; "
+                                        "nothing was written"]
     assert_no_results(out)
+    assert blocker.read_text() == ""
+
+
+def test_stale_fmu_folder_of_the_tool_is_rebuilt_in_one_swap(capsys, built, paper, tmp_path):
+    """A folder the tool built for another variant is stale: run rebuilds it beside the old one and swaps it in."""
+    d = tmp_path / "fmus"
+    shutil.copytree(built, d)
+    assert not is_current(paper, VIOLATING, d)
+    out = tmp_path / "res"
+    code, _, err = main(capsys, "run", "--variant", VIOLATING, "--stop-time", 0.2, "--fmu-dir", d, "--out", out,
+                        "--quiet")
+    assert code in (0, 3), err
+    assert is_current(paper, VIOLATING, d)
+    assert sorted(p.name for p in d.iterdir()) == sorted([MARKER, STAMP, *NAMES])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fmus", "res"]
 
 
 def test_failure_while_writing_leaves_no_partial_results(capsys, built, tmp_path, monkeypatch):
@@ -281,12 +300,14 @@ def test_failure_while_writing_leaves_no_partial_results(capsys, built, tmp_path
     code, _, err = main(capsys, "run", "--stop-time", 2, "--fmu-dir", built, "--out", out, "--quiet")
     assert code == 1 and "RuntimeError: disk full" in err
     assert_no_results(out)
-    # an existing results folder survives a failed rewrite untouched
+    # an existing results folder the tool wrote survives a failed rewrite untouched
     out.mkdir()
+    (out / MARKER).write_text("unicycle-cosim\n")
     (out / "summary.json").write_text("{}")
     code, _, _ = main(capsys, "run", "--stop-time", 2, "--fmu-dir", built, "--out", out, "--quiet")
     assert code == 1
-    assert [p.name for p in out.iterdir()] == ["summary.json"] and (out / "summary.json").read_text() == "{}"
+    assert sorted(p.name for p in out.iterdir()) == [MARKER, "summary.json"]
+    assert (out / "summary.json").read_text() == "{}"
     assert not list(tmp_path.glob(".res.partial-*"))
 
 
@@ -325,18 +346,30 @@ def test_build_writes_three_fmus_and_stamp(capsys, paper, tmp_path):
     d = tmp_path / "out" / "fmus"
     code, out, err = main(capsys, "build", "--out-dir", d, "--variant", "paper", "--quiet")
     assert code == 0, err
-    assert sorted(p.name for p in d.iterdir()) == sorted([*NAMES, STAMP])
+    assert sorted(p.name for p in d.iterdir()) == sorted([*NAMES, STAMP, MARKER])
     assert out.splitlines() == [str(d / n) for n in NAMES]
     for n in NAMES:
         with zipfile.ZipFile(d / n) as zf:
             assert zf.testzip() is None and "modelDescription.xml" in zf.namelist()
     stamp = json.loads((d / STAMP).read_text())
     assert stamp["variant"] == "paper" and stamp["scenario"] == json.loads(json.dumps(paper.to_dict()))
+    assert stamp["allow_unverified"] is False
     assert is_current(paper, "paper", d) and not is_current(paper, "corrected", d)
+    with zipfile.ZipFile(d / "UnicycleController.fmu") as zf:
+        for v in ("paper", "paper-published", "corrected"):
+            doc = json.loads(zf.read(f"resources/design-{v}.json"))
+            assert doc["verification"] == {"passed": True, "failed": [], "allowed_unverified": False}, v
+    # building again replaces the folder the tool wrote; a sibling of the user's is never touched
+    (tmp_path / "out" / "mine.txt").write_text("mine")
+    code, out2, err = main(capsys, "build", "--out-dir", d, "--quiet")
+    assert code == 0, err
+    assert out2 == out
+    assert is_current(paper, "corrected", d)
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == sorted([MARKER, "fmus", "mine.txt"])
 
 
 def test_build_bad_scenario_exits_2(capsys, tmp_path):
     d = tmp_path / "fmus"
     code, _, err = main(capsys, "build", "--out-dir", d, "--scenario", tmp_path / "absent.toml", "--quiet")
     assert code == 2 and "scenario file not found" in err
-    assert not d.exists() or not any(d.iterdir())
+    assert list(tmp_path.iterdir()) == []
