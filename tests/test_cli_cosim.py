@@ -178,7 +178,7 @@ def _bad_scenarios(paper):
     assert 'd_max = 0.6' in good
     return {
         "bad-toml": (good.replace("[ismc]", "[ismc"), "not valid TOML"),
-        "unknown-key": (good.replace("gamma = 0.5", "gamma = 0.5\ncolour = 1"), "ismc: unknown key(s) colour"),
+        "unknown-key": (good.replace("gamma = 0.5", "gamma = 0.5\ncolour = 1"), "ismc: unknown key(s) 'colour'"),
         "d-max": (good.replace("d_max = 0.6", "d_max = 1.5"), "perturbations.d_max: must satisfy 0 < d_max < 1"),
     }
 
