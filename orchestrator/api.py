@@ -110,6 +110,8 @@ def run(scenario="paper", variant: str = DEFAULT_VARIANT, engine: str = "fmpy", 
     ------
     UsageError, ScenarioError, DesignError, OutputError
         The user's input is at fault (``USER_ERRORS``).
+    VerificationError
+        The design's a-posteriori check failed and ``allow_unverified`` is false (a failure, not the input).
     """
     sc = resolve_scenario(scenario)
     if engine not in ENGINES:
