@@ -2,6 +2,8 @@
 
 A reference is given by its position as a function of time; v_d = ||p'||, w_d = (x'y'' - y'x'')/||p'||^2 and
 theta_d is the heading of p', continuous (unwrapped, theta_d = theta_d(0) + integral of w_d) as in Section V.
+The bounds the design uses (v_d min/max, max |w_d|) are the extrema of these signals over [0, horizon], located
+between grid points from their analytic derivatives (``extrema``).
 """
 
 from __future__ import annotations
@@ -62,17 +64,19 @@ def _minimum(t: np.ndarray, g: np.ndarray, slope: np.ndarray, signal) -> Extremu
     dt = np.diff(t)
     floor = np.maximum(g[:-1] - np.abs(slope[:-1]) * dt, g[1:] - np.abs(slope[1:]) * dt)
     cells = np.nonzero((slope[:-1] < 0.0) & (slope[1:] > 0.0) & (floor <= best + _TIE * abs(best)))[0]
-    lo, hi = t[cells], t[cells + 1]
+    t_all, g_all = t, g
     if cells.size:
+        lo, hi = t[cells], t[cells + 1]
         for _ in range(int(math.ceil(math.log2(max(float(dt.max()), _T_TOL) / _T_TOL)))):
             mid = 0.5 * (lo + hi)
             falling = signal(mid)[1] < 0.0
             lo, hi = np.where(falling, mid, lo), np.where(falling, hi, mid)
-    t_all = np.concatenate([t, 0.5 * (lo + hi)])
-    g_all = np.concatenate([g, signal(t_all[t.size:])[0]])
+        refined = signal(0.5 * (lo + hi))[0]
+        t_all = np.concatenate([t, 0.5 * (lo + hi)])
+        g_all = np.concatenate([g, np.where(np.isnan(refined), np.inf, refined)])
     best = float(g_all.min())
-    ties = np.nonzero(g_all <= best + _TIE * abs(best))[0]
-    return Extremum(float(t_all[ties].min()), best, int(cells.size))
+    tol = _TIE * abs(best) if math.isfinite(best) else 0.0
+    return Extremum(float(t_all[g_all <= best + tol].min()), best, int(cells.size))
 
 
 def _grid(horizon: float, dt: float) -> np.ndarray:
@@ -146,7 +150,9 @@ class _Reference:
 
         max |w_d| is inf if v_d reaches 0 on the grid (w_d is undefined there).
         """
-        t = _grid(horizon, dt)
+        return self._extrema(_grid(horizon, dt))
+
+    def _extrema(self, t: np.ndarray) -> dict[str, Extremum]:
         v, dv, w, dw = self.kinematics(t)
 
         def speed(s, sign):
@@ -171,8 +177,9 @@ class _Reference:
     def bounds(self, horizon: float, dt: float = 1e-3) -> dict:
         """v_d min/max and max |w_d| over [0, horizon] with where they occur (earliest of ties), see ``extrema``;
         and max |x_d|, |y_d| on the grid."""
-        ext = self.extrema(horizon, dt)
-        x, y = self.positions(_grid(horizon, dt))
+        t = _grid(horizon, dt)
+        ext = self._extrema(t)
+        x, y = self.positions(t)
         return {
             **{key: e.value for key, e in ext.items()}, **{f"t_{key}": e.t for key, e in ext.items()},
             "x_d_abs_max": float(np.max(np.abs(x))), "y_d_abs_max": float(np.max(np.abs(y))),

@@ -20,8 +20,9 @@ from plant_model.perturbations import Perturbation, check_admissible, perturbati
 
 from .reference import reference_from_dict
 
-MAX_HORIZON = 200
-"""Largest MPC horizon N (``mpc.horizon``); the MPC's problem grows with N, the paper uses N = 5."""
+MAX_HORIZON = 50
+"""Largest MPC horizon N (``mpc.horizon``; the paper uses N = 5): the MPC's cost grows faster than N, a 0.1 s
+in-process run of the corrected variant took 0.14 s at N = 5, 0.85 s at N = 30, 5.5 s at N = 50, 223 s at N = 200."""
 
 MAX_SAMPLES = 10_000_000
 """Largest number of simulation steps ``stop_time / step_size`` (about 2.8 h of simulated time at 1 ms)."""
@@ -153,7 +154,7 @@ def _perturbation(field: str, table, d_max: float, stop_time: float) -> Perturba
     try:
         profile = perturbation_from_dict(table, field)
         check_admissible(profile, d_max, field)
-    except (ValueError, TypeError, ArithmeticError) as exc:
+    except (ValueError, TypeError, ArithmeticError) as exc:  # ValueError is its contract, the rest a safety net
         message = str(exc)
         raise ScenarioError(message if message.startswith(field) else f"{field}: {message}") from None
     try:
