@@ -81,6 +81,26 @@ def product_fmu_dir(tmp_path_factory, scenario) -> Path:
     return out
 
 
+@pytest.fixture(scope="session")
+def fmus(product_fmu_dir) -> dict[str, Path]:
+    """The three FMUs of the paper scenario (variant corrected)."""
+    return {p.stem: p for p in sorted(product_fmu_dir.glob("*.fmu"))}
+
+
+@pytest.fixture(scope="session")
+def fmu_dirs(fmus, tmp_path_factory) -> dict[str, Path]:
+    """Each FMU extracted once."""
+    dirs = {}
+    for name, path in fmus.items():
+        target = tmp_path_factory.mktemp(name)
+        with zipfile.ZipFile(path) as zf:
+            zf.extractall(target)
+        for so in (target / "binaries" / "linux64").glob("*.so"):
+            so.chmod(0o755)
+        dirs[name] = target
+    return dirs
+
+
 def fmi2_callbacks(log):
     """fmi2CallbackFunctions with ``log(env, instance, status, category, message)`` as the logger; fmpy's proxy
     formats the variadic message first.  Keep the returned object alive as long as the instance."""
@@ -96,3 +116,26 @@ def fmi2_callbacks(log):
     callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(ctypes.CDLL(None).free)
     addLoggerProxy(ctypes.byref(callbacks))
     return callbacks
+
+
+#: Bytes before the payload of a serialized FMU state: magic (8), format (4), payload length (8), SHA-256 (32).
+STATE_HEADER = 52
+
+
+def frame_state(payload: bytes, *, magic=b"UCFMUST\0", version=1, length=None, digest=None) -> bytes:
+    """A serialized FMU state in the layout documented in fmu_src/fmi/state.py, written here from that layout
+    (not by the product's encoder); the keyword arguments forge one field."""
+    import hashlib
+    import struct
+
+    return struct.pack("<8sIQ32s", magic, version, len(payload) if length is None else length,
+                       hashlib.sha256(payload).digest() if digest is None else digest) + payload
+
+
+def tamper_state(blob: bytes, change) -> bytes:
+    """``blob`` with its JSON payload changed in place by ``change(payload)``, framed correctly again."""
+    import json
+
+    payload = json.loads(blob[STATE_HEADER:])
+    change(payload)
+    return frame_state(json.dumps(payload).encode())

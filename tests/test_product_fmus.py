@@ -17,7 +17,7 @@ from xml.etree import ElementTree
 
 import numpy as np
 import pytest
-from conftest import fmi2_callbacks
+from conftest import fmi2_callbacks, tamper_state
 from fmpy import read_model_description
 from fmpy.fmi2 import (FMU2Slave, fmi2Boolean, fmi2Integer, fmi2Real, fmi2String,
                        fmi2ValueReference)
@@ -40,26 +40,6 @@ OK, ERROR = 0, 3
 
 
 # ------------------------------------------------------------------ fixtures
-@pytest.fixture(scope="session")
-def fmus(product_fmu_dir) -> dict[str, Path]:
-    """The three FMUs of the paper scenario (variant corrected)."""
-    return {p.stem: p for p in sorted(product_fmu_dir.glob("*.fmu"))}
-
-
-@pytest.fixture(scope="session")
-def fmu_dirs(fmus, tmp_path_factory) -> dict[str, Path]:
-    """Each FMU extracted once."""
-    dirs = {}
-    for name, path in fmus.items():
-        target = tmp_path_factory.mktemp(name)
-        with zipfile.ZipFile(path) as zf:
-            zf.extractall(target)
-        for so in (target / "binaries" / "linux64").glob("*.so"):
-            so.chmod(0o755)
-        dirs[name] = target
-    return dirs
-
-
 @pytest.fixture(scope="session")
 def design(fmu_dirs) -> Design:
     """The controller FMU's own design (its resource JSON)."""
@@ -374,6 +354,50 @@ def test_plant_state_rollback_and_serialisation(fmu_dirs, closed_loop, t_save):
     assert_same_run(inst, first, again)
     assert_same_run(inst, first, fresh)
     assert not np.array_equal(first[0], first[-1])  # it moved
+
+
+def _refuse(inst: Fmu, blob: bytes) -> str:
+    """Deserialise and set ``blob``; assert fmi2Error; return the log text of the refusal."""
+    handle = ctypes.c_void_p()
+    inst.messages.clear()
+    status = inst.dll.fmi2DeSerializeFMUstate(inst.c, ctypes.create_string_buffer(blob, len(blob)),
+                                              ctypes.c_size_t(len(blob)), ctypes.byref(handle))
+    if status == OK:
+        status = inst.dll.fmi2SetFMUstate(inst.c, handle)
+        inst.fmu.freeFMUstate(handle)
+    assert status == ERROR
+    return " ".join(m for _, m in inst.messages)
+
+
+def test_forged_or_foreign_states_are_refused_and_the_controller_goes_on(fmu_dirs, closed_loop):
+    """A state naming a design file outside the FMU, a state of another variant, a plant state: each is refused
+    with the reason, and the controller's next outputs equal those of a twin that never saw them."""
+    inputs = closed_loop["UnicycleController"]
+    plant = open_fmu(fmu_dirs, "UnicyclePlant", "plant")
+    plant.drive(closed_loop["UnicyclePlant"][:5])
+    plant_blob = bytes(plant.fmu.serializeFMUstate(plant.fmu.getFMUstate()))
+    plant.free()
+    twin = open_fmu(fmu_dirs, "UnicycleController", "twin")
+    a = open_fmu(fmu_dirs, "UnicycleController", "a")  # made last: fmpy's logger proxy reports to it
+    a.drive(inputs[:1020]), twin.drive(inputs[:1020])  # MPC phase, inside an application interval
+    good = bytes(a.fmu.serializeFMUstate(a.fmu.getFMUstate()))
+    text = _refuse(a, tamper_state(good, lambda p: p["variables"].update(variant="../../../../etc/passwd")))
+    assert "'variant'" in text and "must be one of" in text
+    text = _refuse(a, tamper_state(good, lambda p: p["variables"].update(variant="paper")))
+    assert "internal" in text  # the paper law's state has another shape
+    assert "belongs to model 'UnicyclePlant'" in _refuse(a, plant_blob)
+    assert_same_run(a, a.drive(inputs[1020:1100]), twin.drive(inputs[1020:1100]))
+    a.free()
+    twin.free()
+
+
+def test_a_string_parameter_that_is_not_utf8_is_refused(fmu_dirs):
+    inst = Fmu(fmu_dirs["UnicycleController"])
+    ref = (fmi2ValueReference * 1)(inst.vars["variant"].valueReference)
+    assert inst.dll.fmi2SetString(inst.c, ref, ctypes.c_size_t(1), (ctypes.c_char_p * 1)(b"corr\xe9cted")) == ERROR
+    assert "not valid UTF-8" in inst.last()[1]
+    assert inst.setup() == OK  # the start value is still there
+    inst.free()
 
 
 # --------------------------------------------------- reset, instances, cycles

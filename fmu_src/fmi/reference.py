@@ -14,6 +14,9 @@ _PARAMS = {"figure_eight": ("ax", "ay", "wx", "wy", "cx", "cy"), "circle": ("rad
 
 class UnicycleReference(BaseSlave):
     description = "Reference trajectory of eq. (3): the paper's figure-eight (default) or a circle"
+    #: theta_d is unwrapped along the way, at a cost that grows with the time jumped: the FMU is defined for
+    #: |t| <= 1e6 s (11.6 days), so that no start time or step keeps a host waiting
+    MAX_TIME = 1e6
     VARIABLES = (
         Var("kind", "parameter", "fixed", "String", None, "Trajectory: figure_eight or circle", "figure_eight"),
         Var("ax", "parameter", "fixed", "Real", "m", "figure_eight: x_d = cx + ax c(wx t)", 1.0),

@@ -288,6 +288,9 @@ class BaseSlave(Fmi2Slave):
     VARIABLES: Sequence[Var] = ()
     #: Relative tolerance for "currentCommunicationPoint continues the last step".
     TIME_TOLERANCE = 1e-9
+    #: The model is defined for times in [-MAX_TIME, MAX_TIME]; a start time or a step beyond is an error (a model
+    #: whose cost grows with the time jumped sets it, so that no call can keep the host waiting).
+    MAX_TIME = math.inf
 
     log_categories = {
         "logStatusWarning": "Log messages with fmi2Warning status.",
@@ -418,6 +421,10 @@ class BaseSlave(Fmi2Slave):
             if not _finite(start_time):
                 self.report(Fmi2Status.error, f"fmi2SetupExperiment: startTime={start_time} must be finite")
                 return
+            if abs(float(start_time)) > self.MAX_TIME:
+                self.report(Fmi2Status.error, f"fmi2SetupExperiment: startTime={start_time} lies outside the "
+                                              f"model's time range [-{self.MAX_TIME:g}, {self.MAX_TIME:g}] s")
+                return
             if stop_time is not None and not (float(stop_time) >= float(start_time)):
                 self.report(Fmi2Status.error,
                             f"fmi2SetupExperiment: stopTime={stop_time} must be >= startTime={start_time}")
@@ -491,7 +498,7 @@ class BaseSlave(Fmi2Slave):
         try:
             t_end = self._time
             if not (self._phase == "step" and type(current_time) is float and type(step_size) is float
-                    and 0.0 < step_size < _INF and abs(current_time - t_end)
+                    and 0.0 < step_size < _INF and t_end + step_size <= self.MAX_TIME and abs(current_time - t_end)
                     <= min(self.TIME_TOLERANCE * max(1.0, abs(t_end)), 1e-3 * step_size)):
                 self._refuse_step(current_time, step_size)  # reports why, or (other number types) steps
                 return True
@@ -531,6 +538,11 @@ class BaseSlave(Fmi2Slave):
                         f"the previous step, which ended at {self._time!r}")
             return
         current_time, step_size = float(current_time), float(step_size)
+        if current_time + step_size > self.MAX_TIME:
+            self.report(Fmi2Status.error,
+                        f"fmi2DoStep: the step would end at t = {current_time + step_size:g} s, beyond the model's "
+                        f"time range [-{self.MAX_TIME:g}, {self.MAX_TIME:g}] s")
+            return
         saved = self._snapshot_outputs()
         self.model_step(current_time, step_size)
         if not self._outputs_finite() and self._reject_non_finite(current_time, saved):
