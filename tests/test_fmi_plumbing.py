@@ -12,7 +12,7 @@ from xml.etree import ElementTree
 
 import numpy as np
 import pytest
-from conftest import fmi2_callbacks
+from conftest import STATE_HEADER as HEADER, fmi2_callbacks, frame_state, tamper_state
 from fmpy import read_model_description
 from fmpy.fmi2 import FMU2Slave, fmi2Real, fmi2ValueReference
 from fmpy.validation import validate_fmu
@@ -554,18 +554,6 @@ def test_status_after_reset_and_after_an_error(dummy_fmu_dir):
 
 
 # ----------------------------------------------------- state format and hostile calls
-HEADER = 52  # magic (8), format (4), payload length (8), SHA-256 (32)
-
-
-def _frame(payload: bytes, *, magic=b"UCFMUST\0", version=1, length=None, digest=None) -> bytes:
-    """A blob in the documented layout (written here from the layout, not by the product's encoder)."""
-    import hashlib
-    import struct
-
-    return struct.pack("<8sIQ32s", magic, version, len(payload) if length is None else length,
-                       hashlib.sha256(payload).digest() if digest is None else digest) + payload
-
-
 def _serialize(inst: "Instance", state) -> bytes:
     return bytes(inst.fmu.serializeFMUstate(state))
 
@@ -599,13 +587,6 @@ def test_serialized_state_follows_the_documented_layout(dummy_fmu_dir):
     a.free()
 
 
-def _tampered(blob: bytes, change) -> bytes:
-    """``blob`` with its JSON payload changed by ``change(payload)`` and a correct frame around it."""
-    payload = json.loads(blob[HEADER:])
-    change(payload)
-    return _frame(json.dumps(payload).encode())
-
-
 def _bad_blobs(good: bytes, other_model: bytes) -> dict:
     import pickle
 
@@ -624,25 +605,25 @@ def _bad_blobs(good: bytes, other_model: bytes) -> dict:
         "trailing bytes": good + b"\0",
         "bit flip in the payload": bytes(flipped),
         "bit flip in the checksum": good[:20] + bytes([good[20] ^ 1]) + good[21:],
-        "wrong magic": _frame(payload, magic=b"PICKLE!\0"),
-        "future format": _frame(payload, version=2),
-        "length beyond the limit": _frame(payload, length=1 << 40),
+        "wrong magic": frame_state(payload, magic=b"PICKLE!\0"),
+        "future format": frame_state(payload, version=2),
+        "length beyond the limit": frame_state(payload, length=1 << 40),
         "other model": other_model,
-        "other GUID": _tampered(good, lambda p: p.update(guid="{00000000-0000-0000-0000-000000000000}")),
-        "not JSON": _frame(b"\x80\x04K\x01."),
-        "JSON NaN": _frame(payload.replace(b'"acc":', b'"acc":NaN,"zz":', 1)),
-        "duplicate key": _frame(payload.replace(b'{"model":', b'{"model":"X","model":', 1)),
-        "overflowing number": _tampered(good, lambda p: p["internal"].update(acc=1e308 * 10)),
-        "string for a Real": _tampered(good, lambda p: p["variables"].update(y="0.5")),
-        "float for an Integer": _tampered(good, lambda p: p["variables"].update(n=2.5)),
-        "64-bit Integer": _tampered(good, lambda p: p["variables"].update(n=2 ** 40)),
-        "input out of range": _tampered(good, lambda p: p["variables"].update(k=-1.0)),
-        "internal list too long": _tampered(good, lambda p: p["internal"].update(x=[0.0, 1.0])),
-        "internal extra key": _tampered(good, lambda p: p["internal"].update(pointer=140000000000)),
-        "internal missing": _tampered(good, lambda p: p.update(internal=None)),
-        "unknown phase": _tampered(good, lambda p: p.update(phase="hacked")),
-        "missing variable": _tampered(good, lambda p: p["variables"].pop("u")),
-        "deep nesting": _frame(b"[" * 100000 + b"]" * 100000),
+        "other GUID": tamper_state(good, lambda p: p.update(guid="{00000000-0000-0000-0000-000000000000}")),
+        "not JSON": frame_state(b"\x80\x04K\x01."),
+        "JSON NaN": frame_state(payload.replace(b'"acc":', b'"acc":NaN,"zz":', 1)),
+        "duplicate key": frame_state(payload.replace(b'{"model":', b'{"model":"X","model":', 1)),
+        "overflowing number": tamper_state(good, lambda p: p["internal"].update(acc=1e308 * 10)),
+        "string for a Real": tamper_state(good, lambda p: p["variables"].update(y="0.5")),
+        "float for an Integer": tamper_state(good, lambda p: p["variables"].update(n=2.5)),
+        "64-bit Integer": tamper_state(good, lambda p: p["variables"].update(n=2 ** 40)),
+        "input out of range": tamper_state(good, lambda p: p["variables"].update(k=-1.0)),
+        "internal list too long": tamper_state(good, lambda p: p["internal"].update(x=[0.0, 1.0])),
+        "internal extra key": tamper_state(good, lambda p: p["internal"].update(pointer=140000000000)),
+        "internal missing": tamper_state(good, lambda p: p.update(internal=None)),
+        "unknown phase": tamper_state(good, lambda p: p.update(phase="hacked")),
+        "missing variable": tamper_state(good, lambda p: p["variables"].pop("u")),
+        "deep nesting": frame_state(b"[" * 100000 + b"]" * 100000),
     }
 
 
@@ -653,7 +634,7 @@ def test_bad_state_blobs_are_refused_and_leave_the_instance_unchanged(dummy_fmu_
     twin, a = Instance(dummy_fmu_dir, "twin").init(u=1.0), Instance(dummy_fmu_dir, "a").init(u=1.0)
     a.run(40, 1.0, 0.5), twin.run(40, 1.0, 0.5)
     good = _serialize(a, a.fmu.getFMUstate())
-    other = _tampered(good, lambda p: p.update(model="UnicyclePlant"))
+    other = tamper_state(good, lambda p: p.update(model="UnicyclePlant"))
     for name, blob in _bad_blobs(good, other).items():
         a.messages.clear()
         status, handle = _deserialize_raw(a, blob)
@@ -672,7 +653,7 @@ def test_a_refused_parameter_in_a_state_is_rolled_back(dummy_fmu_dir):
     rebuilt for it; the instance is rolled back and keeps stepping as before."""
     twin, a = Instance(dummy_fmu_dir, "twin").init(u=1.0), Instance(dummy_fmu_dir, "a").init(u=1.0)
     a.run(10), twin.run(10)
-    blob = _tampered(_serialize(a, a.fmu.getFMUstate()), lambda p: p["variables"].update(k=5000.0))
+    blob = tamper_state(_serialize(a, a.fmu.getFMUstate()), lambda p: p["variables"].update(k=5000.0))
     status, handle = _deserialize_raw(a, blob)
     assert status == 0
     assert a.fmu.dll.fmi2SetFMUstate(a.c, handle) == 3
@@ -776,7 +757,7 @@ RAW_INNER_HOST = r"""
 import ctypes, json, sys
 from pathlib import Path
 sys.path.insert(0, sys.argv[2])
-from conftest import fmi2_callbacks
+from conftest import STATE_HEADER as HEADER, fmi2_callbacks, frame_state, tamper_state
 fmu = Path(sys.argv[1])
 guid = next(l for l in (fmu / "modelDescription.xml").read_text().split() if l.startswith('guid=')).split('"')[1]
 lib = ctypes.CDLL(str(fmu / "binaries" / "linux64" / "DummyModel_pythonfmu.so"))
@@ -799,3 +780,18 @@ def test_no_value_is_taken_for_an_address_even_by_the_raw_pythonfmu_binary(dummy
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout.splitlines()[-1]) == {"target": 12345}
+
+
+def test_a_good_state_recovers_an_instance_whose_step_overflowed(dummy_fmu_dir):
+    """A step rejected for a non-finite result leaves infinities inside the model (x, acc); setting a saved
+    state is the way back and must work although the current state cannot be captured (found by the fuzz)."""
+    twin, a = Instance(dummy_fmu_dir, "twin").init(u=1.0), Instance(dummy_fmu_dir, "a").init(u=1.0)
+    a.run(5), twin.run(5)
+    saved = a.fmu.getFMUstate()
+    assert a.set_raw(U, 1e308) == 0
+    assert a.step_raw(a.t, 10.0) == 3  # x = x + 10 k (1e308 - x) overflows
+    assert any("non-finite value for y" in m for _, m in a.messages)
+    assert a.fmu.dll.fmi2SetFMUstate(a.c, saved) == 0, a.messages[-1]
+    assert np.array_equal(a.run(5, 1.0, 0.0), twin.run(5, 1.0, 0.0))
+    a.free()
+    twin.free()

@@ -617,3 +617,22 @@ def test_controller_run_time_needs_no_offline_tools(fmus):
             "print(sorted(m for m in ('cvxpy', 'scipy', 'clarabel') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip().splitlines()[-1] == "[]"
+
+
+def test_a_controller_built_with_an_unverified_design_says_so(scenario, tmp_path, monkeypatch):
+    """Built with allow_unverified from a design whose LMI check really fails (a stricter bound tolerance than
+    the solver's solution meets), the controller FMU warns at initialisation, naming the failing inequalities."""
+    from fmu_src import lmi
+
+    monkeypatch.setattr(lmi, "BOUND_TOL", -1e-3)
+    build_all(scenario, "corrected", tmp_path / "fmus", allow_unverified=True)
+    folder = tmp_path / "x"
+    with zipfile.ZipFile(tmp_path / "fmus" / "UnicycleController.fmu") as zf:
+        zf.extractall(folder)
+    for so in (folder / "binaries" / "linux64").glob("*.so"):
+        so.chmod(0o755)
+    inst = Fmu(folder)
+    assert inst.setup() == 1  # fmi2Warning
+    assert "input_bound_slack_max" in inst.last()[1] and "--allow-unverified" in inst.last()[1]
+    assert inst.step() == OK
+    inst.free()

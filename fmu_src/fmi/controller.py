@@ -8,6 +8,8 @@ feedthrough between communication points).  The designs of the three variants ar
 
 from __future__ import annotations
 
+from pythonfmu.enums import Fmi2Status
+
 from fmu_src.design_document import VARIANTS, Design
 from fmu_src.fmi import BaseSlave, Var
 from fmu_src.law import DIAGNOSTIC_NAMES, ControlLaw
@@ -79,6 +81,11 @@ class UnicycleController(BaseSlave):
 
     def setup(self):
         design = Design.from_json(self.resource_path(f"design-{self.variant}.json"))
+        if not design.verification.get("passed", False):
+            failed = ", ".join(row["name"] for row in design.verification.get("failed", [])) or "no record"
+            self.report(Fmi2Status.warning,
+                        f"variant {self.variant!r}: the design failed its a-posteriori LMI check ({failed}); it is "
+                        "used only because the FMU was built with --allow-unverified")
         self.law = ControlLaw(design)
         for name, _, _, get in _DESIGN_NUMBERS:
             value = get(design)

@@ -787,13 +787,18 @@ class BaseSlave(Fmi2Slave):
         if problem:
             self._refuse_state(problem)
             return
-        saved = self._state_payload()
+        try:
+            saved = self._state_payload()
+        except Exception:  # noqa: BLE001 - e.g. a step rejected for non-finite values left NaN inside
+            saved = None  # nothing worth rolling back to: restoring a good state is how the instance recovers
         try:
             self._apply_state(payload)
             self._clear_status()
         except Exception as exc:  # noqa: BLE001
             message = f"{type(exc).__name__}: {exc}"
             try:
+                if saved is None:
+                    raise state.StateError("the instance's previous state was not valid either")
                 self._apply_state(saved)
             except Exception as again:  # noqa: BLE001
                 self.report(Fmi2Status.error, f"fmi2SetFMUstate: {message}; rolling back failed too: "
@@ -849,7 +854,8 @@ class BaseSlave(Fmi2Slave):
             self._drop_runtime()
         if not self._set_up:
             self._do_setup()
-        problem = state.shape_problem(internal, state.plain(self.internal_state(), "internal_state()"), "internal")
+        template = state.plain(self.internal_state(), "internal_state()", finite=False)
+        problem = state.shape_problem(internal, template, "internal")
         if problem:
             raise state.StateError(problem)
         self.restore_internal_state(internal)

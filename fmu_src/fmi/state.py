@@ -48,11 +48,11 @@ class StateError(ValueError):
     """A blob or a state that cannot be this instance's; the message says why."""
 
 
-def plain(value: Any, what: str) -> Any:
+def plain(value: Any, what: str, finite: bool = True) -> Any:
     """``value`` as plain JSON data (tuples become lists); raise StateError for anything else (numpy arrays,
-    objects, NaN or infinities)."""
+    objects) and, if ``finite``, for NaN or infinities (a template of the shape may hold them)."""
     try:
-        return json.loads(json.dumps(value, allow_nan=False))
+        return json.loads(json.dumps(value, allow_nan=not finite))
     except (TypeError, ValueError) as exc:
         raise StateError(f"{what} must be plain finite JSON data (numbers, strings, lists, tables): {exc}") from None
 
