@@ -84,6 +84,11 @@ def _grid(horizon: float, dt: float) -> np.ndarray:
     return np.linspace(0.0, horizon, max(1, int(math.ceil(horizon / dt - 1e-9))) + 1)
 
 
+#: Jumps of more increments than this are unwrapped with numpy, in chunks of _CHUNK increments.
+_VECTOR_FROM = 256
+_CHUNK = 1 << 16
+
+
 class _Reference:
     """Shared machinery: derived signals and the continuous heading.  Subclasses define ``_derivatives``."""
 
@@ -102,11 +107,22 @@ class _Reference:
         return math.atan2(dy, dx)
 
     def _unwrapped_heading(self, t: float) -> float:
-        """theta_d(t) on the branch continuous from t = 0, computed from a cached point in short increments."""
+        """theta_d(t) on the branch continuous from t = 0, computed from a cached point in short increments.
+
+        The value is the raw heading at t plus the multiple of 2 pi nearest the heading at the previous increment,
+        so only that multiple depends on the way there: a long jump (more than ``_VECTOR_FROM`` increments, e.g. a
+        host starting at t = 1e5 s) runs its increments in numpy chunks (``np.unwrap``) and gives the same value."""
         cache = self._cache
         t_c, th_c = cache
         n = max(1, int(math.ceil(abs(t - t_c) / self.unwrap_step)))
-        for k in range(1, n + 1):
+        first = 1
+        if n > _VECTOR_FROM:
+            for start in range(1, n, _CHUNK):
+                k = np.arange(start, min(start + _CHUNK, n), dtype=float)
+                _, _, dx, dy, *_ = self._derivatives(t_c + (t - t_c) * k / n, np)
+                th_c = float(np.unwrap(np.concatenate(([th_c], np.arctan2(dy, dx))))[-1])
+            first = n
+        for k in range(first, n + 1):
             tk = t_c + (t - t_c) * k / n
             raw = self._heading_at(tk)
             th_c = raw + 2.0 * math.pi * round((th_c - raw) / (2.0 * math.pi))

@@ -636,3 +636,19 @@ def test_a_controller_built_with_an_unverified_design_says_so(scenario, tmp_path
     assert "input_bound_slack_max" in inst.last()[1] and "--allow-unverified" in inst.last()[1]
     assert inst.step() == OK
     inst.free()
+
+
+def test_the_reference_refuses_times_beyond_its_range_at_once(fmu_dirs):
+    """Found by the fuzz: a step of 1e300 s kept the host waiting in the heading unwrapping.  Start times and steps
+    beyond MAX_TIME = 1e6 s are errors; a start at 1e5 s is answered (numpy unwrapping)."""
+    inst = Fmu(fmu_dirs["UnicycleReference"])
+    assert inst.dll.fmi2SetupExperiment(inst.c, 0, fmi2Real(0.0), fmi2Real(2e6), 0, fmi2Real(0.0)) == ERROR
+    assert "outside the model's time range [-1e+06, 1e+06] s" in inst.last()[1]
+    inst.free()
+    inst = Fmu(fmu_dirs["UnicycleReference"])
+    assert inst.dll.fmi2SetupExperiment(inst.c, 0, fmi2Real(0.0), fmi2Real(1e5), 0, fmi2Real(0.0)) == OK
+    assert inst.dll.fmi2EnterInitializationMode(inst.c) == OK and inst.dll.fmi2ExitInitializationMode(inst.c) == OK
+    assert all(math.isfinite(v) for v in inst.get(["x_d", "y_d", "theta_d", "v_d", "omega_d"]))
+    assert inst.step(1e300, t=1e5) == ERROR
+    assert "beyond the model's time range" in inst.last()[1]
+    inst.free()

@@ -197,3 +197,15 @@ def test_fuzz_any_parameters_give_a_value_error_or_bounds(kind, values):
         return
     rb = ref.bounds(5.0)
     assert not rb["v_d_min"] > rb["v_d_max"]  # ordered, or not a number when the parameters overflow
+
+
+@pytest.mark.parametrize("spec", [{"kind": "figure_eight"}, {"kind": "circle", "radius": 1.2, "omega": -0.35},
+                                  {"kind": "figure_eight", "ax": 1.3, "ay": 0.7, "wx": 0.37, "wy": 0.11}])
+def test_a_long_jump_gives_the_heading_of_the_short_steps(spec):
+    """theta_d at 1234.5 s reached in one jump (numpy chunks) equals, bit for bit, theta_d reached by 1 s steps
+    (the scalar loop): the branch does not depend on the way there."""
+    stepped, jumped = reference_from_dict(spec), reference_from_dict(spec)
+    for t in range(1, 1235):
+        stepped.sample(float(t))
+    assert stepped.sample(1234.5).theta == jumped.sample(1234.5).theta
+    assert abs(jumped.sample(1234.5).theta) > 0.0
