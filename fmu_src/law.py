@@ -114,7 +114,6 @@ class ControlLaw:
             raise ValueError(f"{type(self).__name__} implements the variants {', '.join(self.variants)}, "
                              f"not {design.variant!r}")
         self.design = design
-        self.variant = design.variant
         lim = design.limits
         self.v_lo, self.v_hi = lim["v"]
         self.w_lo, self.w_hi = lim["omega"]
@@ -136,8 +135,7 @@ class ControlLaw:
         self.prev_command = (0.0, 0.0)             # (v, omega) applied at the previous step
         self.mpc_status = MPC_STATUS_CODES["none"]
         self.mpc_solve_time = 0.0
-        self.counters = {"steps": 0, "mpc_calls": 0, "mpc_failures": 0, "included": 0, "inclusion_checked": 0,
-                         "saturated_v": 0, "saturated_omega": 0}
+        self.counters = {"mpc_calls": 0, "mpc_failures": 0}  # the diagnostics mpc_calls, mpc_failures
         #: wall time of every MPC solve since the last reset, in s: a measurement, not part of the state
         self.solve_times: list[float] = []
         if self.mpc is not None:
@@ -266,11 +264,6 @@ class ControlLaw:
         z_now = tuple(self.z)
         inc = all(z_now[i] - 1e-12 <= e[i] <= z_now[i + 3] + 1e-12 for i in range(3))
         c = self.counters
-        c["steps"] += 1
-        c["inclusion_checked"] += 1
-        c["included"] += inc
-        c["saturated_v"] += sat_v
-        c["saturated_omega"] += sat_w
         diag = Diagnostics(e=e, s=s, u0=u0, u1=u1, zeta=zeta, z=z_now, V_z=self.lyapunov(e), mode=self.mode,
                            mpc_status=self.mpc_status, mpc_solve_time=self.mpc_solve_time, mpc_solved_now=solved_now,
                            mpc_calls=c["mpc_calls"], mpc_failures=c["mpc_failures"], saturated_v=sat_v, saturated_omega=sat_w, included=inc)

@@ -225,7 +225,9 @@ def test_results_csv_round_trip(gs_written, gs):
 def test_written_files(gs_written, gs):
     names = {"summary.json", "results.csv", "design.json", "fig1_trajectory.png", "fig2_commands.png",
              "error_norm.png"}
-    assert set(gs.files) == names == {p.name for p in gs_written.iterdir()}
+    assert set(gs.files) == names
+    # and the marker: a folder this tool wrote (and may replace)
+    assert {p.name for p in gs_written.iterdir()} == names | {".unicycle-cosim"}
     assert json.loads((gs_written / "summary.json").read_text()) == json.loads(json.dumps(gs.summary))
     assert not list(gs_written.parent.glob(f".{gs_written.name}.partial-*"))
 
