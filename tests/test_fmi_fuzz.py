@@ -11,9 +11,10 @@ from concurrent.futures import ThreadPoolExecutor
 import pytest
 
 import fmi_fuzz
+from conftest import FUZZ_SCALE
 
 #: Sequences per FMU in CI (three FMUs: 1,200 sequences, about 40 calls each).
-SEQUENCES = 400
+SEQUENCES = 400 * FUZZ_SCALE
 SEED = 20261216
 
 

@@ -500,8 +500,8 @@ BAD_PARAMETERS = [
     ("UnicyclePlant", {"substeps": 0}, ["'substeps'", "must be >= 1"]),
     ("UnicycleController", {"variant": "foo"}, ["'variant'", "'foo'", "must be one of"]),
     ("UnicycleReference", {"kind": "foo"}, ["'kind'", "'foo'", "must be one of figure_eight, circle"]),
-    ("UnicycleReference", {"kind": "circle", "radius": 0.0}, ["radius > 0"]),
-    ("UnicycleReference", {"kind": "circle", "radius": -1.0}, ["radius > 0"]),
+    ("UnicycleReference", {"kind": "circle", "radius": 0.0}, ["radius must be > 0"]),
+    ("UnicycleReference", {"kind": "circle", "radius": -1.0}, ["radius must be > 0"]),
 ]
 
 

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from conftest import FUZZ_SCALE
 from scipy.optimize import brentq
 
 from fmu_src.reference import Circle, FigureEight, reference_from_dict
@@ -183,7 +184,7 @@ _NUMBERS = st.one_of(st.floats(), st.floats(-2.0, 2.0), st.sampled_from([0.0, 1e
                      st.integers(-3, 3))
 
 
-@settings(max_examples=150, deadline=1000, derandomize=True, database=None,
+@settings(max_examples=150 * FUZZ_SCALE, deadline=1000, derandomize=True, database=None,
           suppress_health_check=[HealthCheck.too_slow])
 @given(kind=st.sampled_from(["figure_eight", "circle"]), values=st.lists(_NUMBERS, min_size=6, max_size=6))
 def test_fuzz_any_parameters_give_a_value_error_or_bounds(kind, values):

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
+from conftest import FUZZ_SCALE
 
 from fmu_src.scenario import (MAX_FILE_BYTES, MAX_HORIZON, MAX_MAGNITUDE, MAX_NAME_LENGTH, MAX_SAMPLES, Scenario,
                               ScenarioError, bounds_grid_step, preset_names)
@@ -685,7 +686,7 @@ def _check_outcome(load, file: Path | None = None) -> Scenario | None:
     return sc
 
 
-@settings(_FUZZ, max_examples=800)
+@settings(_FUZZ, max_examples=800 * FUZZ_SCALE)
 @given(data=st.data())
 def test_fuzz_mutated_scenario_dicts(data):
     """The paper preset with one to three random mutations (valid, boundary and invalid values, wrong types,
@@ -719,7 +720,7 @@ def fuzz_file(tmp_path_factory) -> Path:
     return tmp_path_factory.mktemp("fuzz") / "scenario.toml"
 
 
-@settings(_FUZZ, max_examples=300)
+@settings(_FUZZ, max_examples=300 * FUZZ_SCALE)
 @given(data=st.data())
 def test_fuzz_toml_text(fuzz_file, data):
     """TOML text: the preset's with random edits, generated documents, or deep nesting, loaded from a file."""
@@ -747,7 +748,7 @@ def test_fuzz_toml_text(fuzz_file, data):
 _PRESET_BYTES = to_toml(_PRESET).encode()
 
 
-@settings(_FUZZ, max_examples=150)
+@settings(_FUZZ, max_examples=150 * FUZZ_SCALE)
 @given(data=st.data())
 def test_fuzz_random_bytes(fuzz_file, data):
     """Random bytes, or the preset's bytes with random bytes spliced in (mostly not UTF-8)."""
