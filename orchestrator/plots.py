@@ -1,78 +1,112 @@
-"""PNG figures of a run: the paper's Fig. 1 (path, heading) and Fig. 2 (commands), and the error norm."""
+"""PNG figures of a run: the paper's Fig. 1 (path, heading) and Fig. 2 (commands), and the error norm.
+
+Every time plot shades the intervals where the MPC was in charge (or says in its legend that it never was);
+legends sit outside the axes so that they never cover the data.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from .summary import SETTLING_THRESHOLDS
+
+#: the file names ``plot_all`` writes, in order
+FILES = ("fig1_trajectory.png", "fig2_commands.png", "error_norm.png")
 
 
 def _mpc_spans(t, mode):
-    """(start, end) intervals where the MPC was in charge."""
+    """(start, end) intervals where the MPC was in charge; row k's command is held until t_(k+1)."""
     on = np.asarray(mode) == 1
     edges = np.diff(on.astype(int), prepend=0, append=0)
-    starts, ends = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0] - 1
-    return [(t[a], t[b]) for a, b in zip(starts, ends)]
+    starts, ends = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]
+    return [(t[a], t[min(b, len(t) - 1)]) for a, b in zip(starts, ends)]
 
 
-def plot_all(signals: np.ndarray, scenario, out_dir: str | Path, title: str) -> list[Path]:
-    """Write fig1_trajectory.png, fig2_commands.png and error_norm.png into ``out_dir``; return their paths."""
-    out = Path(out_dir)
+def _shade_mpc(ax, t, mode) -> None:
+    """Shade the MPC phases on ``ax``, labelled once; with none, a legend entry says the MPC was never in charge."""
+    spans = _mpc_spans(t, mode)
+    for i, (a, b) in enumerate(spans):
+        ax.axvspan(a, b, color="tab:orange", alpha=0.25, lw=0, label="MPC in charge" if i == 0 else None)
+    if not spans:
+        ax.axvspan(t[0], t[0], color="tab:orange", alpha=0.25, lw=0, label="MPC never in charge")
+
+
+def _legend_right(ax) -> None:
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0.0)
+
+
+def _legend_below(ax, ncol: int = 2) -> None:
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), fontsize=8, ncol=ncol)
+
+
+def figures(signals: np.ndarray, scenario, title: str) -> list:
+    """The three figures of ``plot_all``, as matplotlib ``Figure`` objects outside pyplot (nothing to close).
+
+    ``title`` names the run (scenario, variant, engine: ``summary.run_label``) and ends every figure's title.
+    """
     t = signals["time"]
-    paths = []
+    figs = []
 
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.6))
+    fig = Figure(figsize=(11, 5.2), layout="constrained")
+    ax1, ax2 = fig.subplots(1, 2)
     (xl, xh), (yl, yh) = scenario.x_set, scenario.y_set
-    ax1.add_patch(plt.Rectangle((xl, yl), xh - xl, yh - yl, fill=False, ls="--", color="k", lw=1, label="workspace"))
-    ax1.plot(signals["x_d"], signals["y_d"], color="tab:blue", lw=1.2, label="$(x_d, y_d)$")
-    ax1.plot(signals["x"], signals["y"], color="tab:red", lw=1.2, label="$(x, y)$")
-    ax1.plot(signals["x"][0], signals["y"][0], "o", color="tab:red", ms=4)
+    ax1.add_patch(Rectangle((xl, yl), xh - xl, yh - yl, fill=False, ls="--", color="k", lw=1,
+                            label="workspace X × Y"))
+    ax1.plot(signals["x_d"], signals["y_d"], color="tab:blue", lw=1.2, label="reference $(x_d, y_d)$")
+    ax1.plot(signals["x"], signals["y"], color="tab:red", lw=1.2, label="robot $(x, y)$")
+    ax1.plot(signals["x"][0], signals["y"][0], "o", color="tab:red", ms=4, label="start")
     pad = 0.1 * max(xh - xl, yh - yl)
     lim_x = (min(xl, signals["x"].min()) - pad, max(xh, signals["x"].max()) + pad)
     lim_y = (min(yl, signals["y"].min()) - pad, max(yh, signals["y"].max()) + pad)
-    ax1.set(xlim=lim_x, ylim=lim_y, xlabel="X [m]", ylabel="Y [m]", aspect="equal")
-    ax1.legend(loc="upper left", fontsize=8)
-    ax2.plot(t, signals["theta_d"], color="tab:blue", label=r"$\theta_d$")
-    ax2.plot(t, signals["theta"], color="tab:red", label=r"$\theta$")
-    ax2.set(xlabel="Time [s]", ylabel="[rad]")
-    ax2.legend(fontsize=8)
+    ax1.set(xlim=lim_x, ylim=lim_y, xlabel="x [m]", ylabel="y [m]", aspect="equal", title="Path")
+    _legend_below(ax1)
+    _shade_mpc(ax2, t, signals["mode"])
+    ax2.plot(t, signals["theta_d"], color="tab:blue", label=r"reference $\theta_d$")
+    ax2.plot(t, signals["theta"], color="tab:red", label=r"robot $\theta$")
+    ax2.set(xlabel="time [s]", ylabel=r"heading $\theta$ [rad]", title="Heading")
+    _legend_below(ax2, ncol=3)
     fig.suptitle(f"System trajectories - {title}")
-    fig.tight_layout()
-    paths.append(out / "fig1_trajectory.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    figs.append(fig)
 
-    fig, axes = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True)
-    for ax, name, (lo, hi), unit in ((axes[0], "v", scenario.v_set, "m/s"),
-                                     (axes[1], "omega", scenario.omega_set, "rad/s")):
-        ax.plot(t, signals[name], color="tab:red", lw=1)
-        ax.axhline(lo, ls="--", color="k", lw=0.8)
-        ax.axhline(hi, ls="--", color="k", lw=0.8, label="limit")
-        ax.set_ylabel(f"{'v' if name == 'v' else chr(969)} [{unit}]")
-        ax.legend(loc="upper right", fontsize=8)
-    axes[1].set_xlabel("Time [s]")
+    fig = Figure(figsize=(9, 5.5), layout="constrained")
+    axes = fig.subplots(2, 1, sharex=True)
+    for ax, name, (lo, hi), symbol, unit, space in ((axes[0], "v", scenario.v_set, "v", "m/s", "V"),
+                                                     (axes[1], "omega", scenario.omega_set, r"$\omega$", "rad/s", "W")):
+        _shade_mpc(ax, t, signals["mode"])
+        ax.plot(t, signals[name], color="tab:red", lw=1, label=f"command {symbol}")
+        ax.axhline(lo, ls="--", color="k", lw=0.8, label=f"limits of {space}")
+        ax.axhline(hi, ls="--", color="k", lw=0.8)
+        pad = 0.08 * (hi - lo)  # the limits inside the frame, not on it
+        ax.set_ylim(min(lo, signals[name].min()) - pad, max(hi, signals[name].max()) + pad)
+        ax.set_ylabel(f"{symbol} [{unit}]")
+        _legend_right(ax)
+    axes[1].set_xlabel("time [s]")
     fig.suptitle(f"Control signals - {title}")
-    fig.tight_layout()
-    paths.append(out / "fig2_commands.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    figs.append(fig)
 
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig = Figure(figsize=(9, 4), layout="constrained")
+    ax = fig.subplots()
     err = np.sqrt(signals["e1"] ** 2 + signals["e2"] ** 2 + signals["e3"] ** 2)
-    for i, (a, b) in enumerate(_mpc_spans(t, signals["mode"])):
-        ax.axvspan(a, b, color="tab:orange", alpha=0.25, lw=0, label="MPC" if i == 0 else None)
+    _shade_mpc(ax, t, signals["mode"])
     ax.semilogy(t, np.maximum(err, 1e-12), color="k", lw=1, label=r"$\|e\|$")
-    for thr in (0.05, 0.01):
-        ax.axhline(thr, ls=":", color="gray", lw=0.8)
-    ax.set(xlabel="Time [s]", ylabel=r"$\|e\|$")
-    ax.legend(fontsize=8)
-    ax.set_title(f"Tracking error norm (MPC phases shaded) - {title}")
-    fig.tight_layout()
-    paths.append(out / "error_norm.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    for thr, ls in zip(SETTLING_THRESHOLDS, (":", "-.")):
+        ax.axhline(thr, ls=ls, color="gray", lw=0.9, label=f"settling threshold {thr:g}")
+    ax.set(xlabel="time [s]", ylabel=r"$\|e\|$ of (2) ($e_1$ [rad], $e_2, e_3$ [m])")
+    _legend_right(ax)
+    ax.set_title(f"Tracking error norm - {title}")
+    figs.append(fig)
+    return figs
+
+
+def plot_all(signals: np.ndarray, scenario, out_dir: str | Path, title: str) -> list[Path]:
+    """Write ``FILES`` (fig1_trajectory.png, fig2_commands.png, error_norm.png) into ``out_dir``; return their
+    paths. ``title`` names the run, see ``figures``."""
+    paths = []
+    for fig, name in zip(figures(signals, scenario, title), FILES):
+        paths.append(Path(out_dir) / name)
+        fig.savefig(paths[-1], dpi=110)
     return paths
