@@ -325,12 +325,12 @@ def test_check_counts_problems(capsys, built, tmp_path):
     bad2.write_bytes(corrupt_bytes()[:100])
     missing = tmp_path / "missing.fmu"
     code, out, err = main(capsys, "check", bad1)
-    assert code == 1 and f"{bad1}: 1 problem(s)" in out and "not an FMU archive" in out
-    assert err.strip() == "1 problem(s)"
+    assert code == 1 and f"{bad1}: not a readable zip archive, so not an FMU" in out
+    assert err.strip() == "1 of 1 FMU(s) with problems"
     code, out, err = main(capsys, "check", built / "UnicyclePlant.fmu", bad1, bad2, missing)
     assert code == 3, out
-    assert f"{built / 'UnicyclePlant.fmu'}: OK" in out and f"{missing}: 1 problem(s)" in out
-    assert err.strip() == "3 problem(s)"
+    assert f"{built / 'UnicyclePlant.fmu'}: OK" in out and f"{missing}: no such file or folder" in out
+    assert err.strip() == "3 of 4 FMU(s) with problems"
 
 
 def test_check_from_the_shell(built, tmp_path):
