@@ -1,20 +1,26 @@
 """Benchmark of the co-simulation: wall time of the 40 s paper run (corrected variant) with the three FMUs in fmpy
-(Gauss-Seidel, and Jacobi) against the in-process loop of the same variant.
+(Gauss-Seidel, and Jacobi) against the in-process loop of the same variant, as ratios that carry from machine to
+machine.
 
     python benchmarks/bench_cosim.py [--repeat 3] [--json out.json] [--fmu-dir DIR]
 
 The FMUs are built first (not timed).  ``wall_s`` is the simulation loop as reported in summary.json
 (``wall_time_s``); ``total_s`` is the whole ``run()`` call (design, FMU extraction and instantiation included).
-Figures are the minimum over the repeats (median also given).
+The three configurations run in turn, ``--repeat`` rounds; times are the minimum over the rounds (median and
+every round also given), ratios are taken round by round (min / median / max over the rounds).
 
-Targets on the 2-core reference machine: co-simulation (Gauss-Seidel) / in-process wall-time ratio <= 1.5, and
-the 40 s Gauss-Seidel co-simulation under 4 s.
+Absolute times depend on the CPU and on what else runs on it; the report names the CPU (model name of
+/proc/cpuinfo, number of cores) and the load average (os.getloadavg(), 1/5/15 min) before and after, and gives
+``ratios``: co-simulation (Gauss-Seidel, Jacobi) / in-process wall time, and the real-time factor (simulated time
+/ wall time) of each engine.  Targets: Gauss-Seidel / in-process <= 1.5 (not met), and the 40 s Gauss-Seidel
+co-simulation faster than 10 times real time (under 4 s).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import tempfile
 import time
@@ -30,21 +36,56 @@ TARGET_RATIO = 1.5
 TARGET_COSIM_S = 4.0
 
 
-def timed_runs(scenario, fmu_dir: Path, engine: str, master: str, repeat: int) -> dict:
-    """Wall (loop) and total (run call) times of ``repeat`` runs, and the run's key figures."""
-    walls, totals, summary = [], [], None
+def machine() -> dict:
+    """The CPU model (first ``model name`` of /proc/cpuinfo), the number of cores and the load average now."""
+    cpu = None
+    try:
+        with open("/proc/cpuinfo") as fh:
+            cpu = next((line.split(":", 1)[1].strip() for line in fh if line.startswith("model name")), None)
+    except OSError:
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "load_average_1_5_15": [round(x, 2) for x in os.getloadavg()]}
+
+
+CONFIGS = {"in_process": ("in-process", "gauss-seidel"), "cosim_gauss_seidel": ("fmpy", "gauss-seidel"),
+           "cosim_jacobi": ("fmpy", "jacobi")}
+
+
+def _one_run(scenario, fmu_dir: Path, engine: str, master: str) -> tuple[float, float, dict]:
+    """Wall (loop) and total (run call) time of one run, and its summary."""
+    t0 = time.perf_counter()
+    result = run(scenario, VARIANT, engine=engine, master=master, fmu_dir=fmu_dir)
+    return result.summary["wall_time_s"], time.perf_counter() - t0, result.summary
+
+
+def timed_rounds(scenario, fmu_dir: Path, repeat: int) -> tuple[dict, list[dict]]:
+    """``repeat`` rounds, each running every configuration once (in-process, Gauss-Seidel, Jacobi, in turn, so that
+    a drift of the machine's speed hits all three alike); per configuration its times and key figures, and per
+    round the wall times."""
+    walls = {name: [] for name in CONFIGS}
+    totals = {name: [] for name in CONFIGS}
+    summaries = {}
     for _ in range(repeat):
-        t0 = time.perf_counter()
-        result = run(scenario, VARIANT, engine=engine, master=master, fmu_dir=fmu_dir)
-        totals.append(time.perf_counter() - t0)
-        walls.append(result.summary["wall_time_s"])
-        summary = result.summary
-    return {
-        "wall_s_min": min(walls), "wall_s_median": statistics.median(walls),
-        "total_s_min": min(totals), "total_s_median": statistics.median(totals),
-        "samples": summary["samples"], "constraints_satisfied": summary["constraints"]["satisfied"],
-        "settling_time_0.01": summary["tracking"]["settling_time_0.01"],
-    }
+        for name, (engine, master) in CONFIGS.items():
+            wall, total, summaries[name] = _one_run(scenario, fmu_dir, engine, master)
+            walls[name].append(wall)
+            totals[name].append(total)
+    out = {}
+    for name in CONFIGS:
+        s = summaries[name]
+        out[name] = {
+            "wall_s_min": min(walls[name]), "wall_s_median": statistics.median(walls[name]),
+            "wall_s_all": walls[name],
+            "total_s_min": min(totals[name]), "total_s_median": statistics.median(totals[name]),
+            "samples": s["samples"], "constraints_satisfied": s["constraints"]["satisfied"],
+            "settling_time_0.01": s["tracking"]["settling_time_0.01"],
+        }
+    rounds = [{name: walls[name][i] for name in CONFIGS} for i in range(repeat)]
+    return out, rounds
+
+
+def _spread(values: list[float]) -> dict:
+    return {"min": min(values), "median": statistics.median(values), "max": max(values)}
 
 
 def main() -> None:
@@ -56,6 +97,7 @@ def main() -> None:
     if args.repeat < 1:
         ap.error("--repeat must be >= 1")
     warnings.simplefilter("ignore")
+    before = machine()
     sc = Scenario.preset("paper")
     with tempfile.TemporaryDirectory(prefix="bench-cosim-") as tmp:
         fmu_dir = Path(args.fmu_dir) if args.fmu_dir else Path(tmp) / "fmus"
@@ -65,17 +107,27 @@ def main() -> None:
         report = {
             "scenario": sc.name, "variant": VARIANT, "stop_time_s": sc.stop_time, "step_s": sc.step_size,
             "repeat": args.repeat, "build_s": build_s,
-            "in_process": timed_runs(sc, fmu_dir, "in-process", "gauss-seidel", args.repeat),
-            "cosim_gauss_seidel": timed_runs(sc, fmu_dir, "fmpy", "gauss-seidel", args.repeat),
-            "cosim_jacobi": timed_runs(sc, fmu_dir, "fmpy", "jacobi", args.repeat),
         }
-    gs, ip = report["cosim_gauss_seidel"], report["in_process"]
+        configs, rounds = timed_rounds(sc, fmu_dir, args.repeat)
+        report.update(configs)
+    gs, jc, ip = report["cosim_gauss_seidel"], report["cosim_jacobi"], report["in_process"]
     ratio = gs["wall_s_min"] / ip["wall_s_min"]
-    report["ratio_gauss_seidel_to_in_process"] = ratio
-    report["ratio_total_gauss_seidel_to_in_process"] = gs["total_s_min"] / ip["total_s_min"]
-    report["ratio_jacobi_to_in_process"] = report["cosim_jacobi"]["wall_s_min"] / ip["wall_s_min"]
+    # ratios round by round (the runs of one round are next to each other in time), and from the minima
+    report["ratios"] = {
+        "gauss_seidel_to_in_process": _spread([r["cosim_gauss_seidel"] / r["in_process"] for r in rounds]),
+        "jacobi_to_in_process": _spread([r["cosim_jacobi"] / r["in_process"] for r in rounds]),
+        "gauss_seidel_to_in_process_of_minima": ratio,
+        "total_gauss_seidel_to_in_process_of_minima": gs["total_s_min"] / ip["total_s_min"],
+        "real_time_factor_in_process": _spread([sc.stop_time / r["in_process"] for r in rounds]),
+        "real_time_factor_gauss_seidel": _spread([sc.stop_time / r["cosim_gauss_seidel"] for r in rounds]),
+        "real_time_factor_jacobi": _spread([sc.stop_time / r["cosim_jacobi"] for r in rounds]),
+    }
     report["targets"] = {"ratio_max": TARGET_RATIO, "cosim_wall_s_max": TARGET_COSIM_S,
                          "ratio_met": ratio <= TARGET_RATIO, "cosim_wall_met": gs["wall_s_min"] < TARGET_COSIM_S}
+    after = machine()
+    report["machine"] = {"cpu": before["cpu"], "cores": before["cores"],
+                         "load_average_before": before["load_average_1_5_15"],
+                         "load_average_after": after["load_average_1_5_15"]}
     print(json.dumps(report, indent=2))
     if args.json:
         with open(args.json, "w") as fh:

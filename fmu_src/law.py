@@ -21,6 +21,8 @@ interface of ``ControlLaw``:
 from __future__ import annotations
 
 import math
+import reprlib
+from collections.abc import Mapping, Set
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,6 +30,7 @@ import numpy as np
 from .design_document import Design
 from .errors import tracking_errors
 from .mpc import IntervalMPC, MPCResult, SlidingMPC
+from .reference import ReferenceSample
 
 FEEDBACK, MPC = 0, 1
 MPC_STATUS_CODES = {"none": 0, "solved": 1, "failed": 2, "infeasible_empty_terminal_set": 3}
@@ -212,10 +215,11 @@ class ControlLaw:
         ----------
         t, dt : float
             Current time and step, s (dt > 0).
-        pose : sequence of 3 floats
-            Measured (x, y, theta).
-        reference : sequence of 5 floats
-            (x_d, y_d, theta_d, v_d, omega_d) at t.
+        pose : sequence of 3 real numbers
+            Measured (x, y, theta): a tuple, list, 1-D numpy array or any other sequence with ``len``.
+        reference : ReferenceSample or sequence of 5 real numbers
+            The reference at t: a ``fmu_src.reference.ReferenceSample`` (what ``scenario.reference().sample(t)``
+            returns) or (x_d, y_d, theta_d, v_d, omega_d) as a sequence like ``pose``.
 
         Returns
         -------
@@ -227,16 +231,21 @@ class ControlLaw:
         Raises
         ------
         LawInputError
-            On a wrong number of values or a non-finite one, or dt <= 0; the state is then left unchanged.
+            On a pose or reference that is not a sequence of the right length (a str, bytes, set, mapping, iterator
+            or n-D array is refused), a value that is not a finite real number, or dt <= 0; the message names the
+            argument or the value, and the state is left unchanged.
         """
-        if len(pose) != 3:
-            raise LawInputError(f"pose must be (x, y, theta), got {len(pose)} values")
-        if len(reference) != 5:
-            raise LawInputError(f"reference must be (x_d, y_d, theta_d, v_d, omega_d), got {len(reference)} values")
-        vals = (t, dt, *pose, *reference)
-        for name, val in zip(("t", "dt", "x", "y", "theta", "x_d", "y_d", "theta_d", "v_d", "omega_d"), vals):
-            if not math.isfinite(val):
-                raise LawInputError(f"{name} must be finite, got {val!r}")
+        # fast path: the tuples the in-process loop and the FMU pass; anything else goes through _as_values
+        if type(pose) is not tuple:
+            pose = _as_values(pose, "pose", _POSE_NAMES)
+        if type(reference) is not tuple:
+            reference = _as_values(reference, "reference", _REFERENCE_NAMES)
+        try:
+            ok = len(pose) == 3 and len(reference) == 5 and all(map(math.isfinite, (t, dt, *pose, *reference)))
+        except TypeError:  # a value that is not a real number
+            ok = False
+        if not ok:
+            raise _input_error(t, dt, pose, reference)
         if not dt > 0.0:
             raise LawInputError(f"dt must be > 0, got {dt!r}")
         e = self.errors(pose, reference)
@@ -450,6 +459,53 @@ class CorrectedLaw(ControlLaw):
     def _solve_mpc(self, e, reference) -> MPCResult:
         """Correction 7 from the measured e and the current reference."""
         return self.mpc.solve(e, reference)
+
+
+_POSE_NAMES = ("x", "y", "theta")
+_REFERENCE_NAMES = ("x_d", "y_d", "theta_d", "v_d", "omega_d")
+
+
+def _as_values(obj, what: str, names: tuple[str, ...]) -> tuple:
+    """``obj`` (a ``pose`` or ``reference`` of ``ControlLaw.step`` that is not a tuple) as a tuple of its values,
+    or ``LawInputError`` naming ``what`` and the reason.  Only the length is checked here; the values are checked
+    by ``step``."""
+    if what == "reference" and isinstance(obj, ReferenceSample):
+        return (obj.x, obj.y, obj.theta, obj.v, obj.omega)
+    expected = f"{what} must be {'a ReferenceSample or ' if what == 'reference' else ''}a sequence of " \
+               f"{len(names)} numbers ({', '.join(names)})"
+    if isinstance(obj, (str, bytes, bytearray, Set, Mapping)):
+        raise LawInputError(f"{expected}, got a {type(obj).__name__}")
+    if isinstance(obj, np.ndarray):
+        if obj.ndim != 1:
+            raise LawInputError(f"{expected}, got an array of shape {obj.shape}")
+        return tuple(obj.tolist())
+    try:
+        n = len(obj)
+    except TypeError:
+        raise LawInputError(f"{expected}, got a {type(obj).__name__}, which has no len()") from None
+    if n != len(names):
+        raise LawInputError(f"{expected}, got {n} values")
+    try:
+        return tuple(obj)
+    except TypeError:
+        raise LawInputError(f"{expected}, got a {type(obj).__name__} that cannot be iterated") from None
+
+
+def _input_error(t, dt, pose, reference) -> LawInputError:
+    """The error for the first bad input of ``step`` (the tuples that failed its fast check)."""
+    if len(pose) != 3:
+        return LawInputError(f"pose must be a sequence of 3 numbers (x, y, theta), got {len(pose)} values")
+    if len(reference) != 5:
+        return LawInputError("reference must be a ReferenceSample or a sequence of 5 numbers (x_d, y_d, theta_d, "
+                             f"v_d, omega_d), got {len(reference)} values")
+    for name, val in zip(("t", "dt", *_POSE_NAMES, *_REFERENCE_NAMES), (t, dt, *pose, *reference)):
+        try:
+            finite = math.isfinite(val)
+        except TypeError:
+            return LawInputError(f"{name} must be a real number, got {reprlib.repr(val)} ({type(val).__name__})")
+        if not finite:
+            return LawInputError(f"{name} must be finite, got {val!r}")
+    return LawInputError("the inputs were refused")  # not reached: step's check and this one agree
 
 
 _LAWS = {variant: law for law in (PaperLaw, CorrectedLaw) for variant in law.variants}

@@ -113,6 +113,110 @@ def test_rejected_input_mid_run_does_not_disturb_the_run(designs, scenario, ref_
     assert issubclass(LawInputError, ValueError)
 
 
+# ----------------------------------------------------------------------------------------------- input forms
+def _closed_loop(law, scenario, steps, pose_as, ref_as):
+    """``steps`` closed-loop steps with the pose and the reference converted by ``pose_as`` / ``ref_as``."""
+    ref, dt = scenario.reference(), scenario.step_size
+    plant = UnicyclePlant(scenario.pose0, scenario.d1, scenario.d2)
+    out = []
+    for k in range(steps):
+        t = k * dt
+        v, w, diag = law.step(t, pose_as(plant.pose), ref_as(ref.sample(t)), dt)
+        out.append(_outputs(v, w, diag))
+        plant.step(t, dt, v, w)
+    return out
+
+
+def _as_tuple(r):
+    return (r.x, r.y, r.theta, r.v, r.omega)
+
+
+INPUT_FORMS = {
+    "reference-sample": (tuple, lambda r: r),
+    "lists": (list, lambda r: list(_as_tuple(r))),
+    "numpy-arrays": (np.array, lambda r: np.array(_as_tuple(r))),
+}
+
+
+@pytest.mark.parametrize("variant", ["corrected", "paper"])
+@pytest.mark.parametrize("form", INPUT_FORMS)
+def test_reference_sample_and_other_sequences_give_the_tuple_results(designs, scenario, variant, form):
+    """The README's lower-layer example passes ``scenario.reference().sample(t)`` straight to ``step``; lists and
+    1-D arrays are sequences too.  Each gives exactly the outputs of the tuples, through MPC solves."""
+    pose_as, ref_as = INPUT_FORMS[form]
+    expected = _closed_loop(ControlLaw(designs[variant]), scenario, 120, tuple, _as_tuple)
+    assert _closed_loop(ControlLaw(designs[variant]), scenario, 120, pose_as, ref_as) == expected
+
+
+def test_reference_sample_result_is_plain_floats(designs, scenario):
+    law = ControlLaw(designs["corrected"])
+    v, w, _ = law.step(0.0, np.array(scenario.pose0), scenario.reference().sample(0.0), scenario.step_size)
+    assert type(v) is float and type(w) is float
+
+
+class _NoLen:
+    def __iter__(self):
+        return iter(GOOD_POSE)
+
+
+def _container_cases():
+    from fmu_src.reference import ReferenceSample
+
+    sample = ReferenceSample(*GOOD_REF)
+    pose_msg = r"^pose must be a sequence of 3 numbers \(x, y, theta\), got "
+    ref_msg = (r"^reference must be a ReferenceSample or a sequence of 5 numbers "
+               r"\(x_d, y_d, theta_d, v_d, omega_d\), got ")
+    return [
+        pytest.param("1.5", sample, pose_msg + "a str$", id="pose-str"),
+        pytest.param(b"abc", sample, pose_msg + "a bytes$", id="pose-bytes"),
+        pytest.param({1.5, 1.4, 1.3}, sample, pose_msg + "a set$", id="pose-set"),
+        pytest.param({"x": 1.5, "y": 1.5, "theta": 0.0}, sample, pose_msg + "a dict$", id="pose-dict"),
+        pytest.param(iter(GOOD_POSE), sample, pose_msg + "a tuple_iterator, which has no len", id="pose-iterator"),
+        pytest.param(_NoLen(), sample, pose_msg + "a _NoLen, which has no len", id="pose-no-len"),
+        pytest.param(sample, sample, pose_msg + "a ReferenceSample, which has no len", id="pose-reference-sample"),
+        pytest.param(None, sample, pose_msg + "a NoneType, which has no len", id="pose-none"),
+        pytest.param(1.5, sample, pose_msg + "a float, which has no len", id="pose-number"),
+        pytest.param(np.zeros((3, 1)), sample, pose_msg + r"an array of shape \(3, 1\)$", id="pose-2d-array"),
+        pytest.param(np.float64(1.0), sample, pose_msg, id="pose-numpy-scalar"),
+        pytest.param(np.zeros(4), sample, pose_msg + "4 values$", id="pose-array-too-long"),
+        pytest.param([1.5, 1.5], sample, pose_msg + "2 values$", id="pose-list-too-short"),
+        pytest.param(GOOD_POSE, None, ref_msg + "a NoneType, which has no len", id="reference-none"),
+        pytest.param(GOOD_POSE, "abcde", ref_msg + "a str$", id="reference-str"),
+        pytest.param(GOOD_POSE, dict(zip(REF_NAMES, GOOD_REF)), ref_msg + "a dict$", id="reference-dict"),
+        pytest.param(GOOD_POSE, np.array([GOOD_REF]), ref_msg + r"an array of shape \(1, 5\)$", id="reference-2d"),
+        pytest.param(GOOD_POSE, list(GOOD_REF[:3]), ref_msg + "3 values$", id="reference-list-too-short"),
+        pytest.param(GOOD_POSE, GOOD_REF[:3], ref_msg + "3 values$", id="reference-tuple-too-short"),
+        pytest.param((1.5, 1.5, "0"), sample, r"^theta must be a real number, got '0' \(str\)$", id="pose-str-value"),
+        pytest.param([1.5, None, 0.0], sample, r"^y must be a real number, got None \(NoneType\)$",
+                     id="pose-none-value"),
+        pytest.param(GOOD_POSE, (*GOOD_REF[:4], 1j), r"^omega_d must be a real number, got 1j \(complex\)$",
+                     id="reference-complex-value"),
+        pytest.param(GOOD_POSE, ReferenceSample(1.0, 0.0, float("nan"), 0.42, 0.0), r"^theta_d must be finite",
+                     id="reference-sample-nan"),
+        pytest.param(GOOD_POSE, ReferenceSample(1.0, 0.0, 0.0, "0.42", 0.0),
+                     r"^v_d must be a real number, got '0.42' \(str\)$", id="reference-sample-str-value"),
+    ]
+
+
+@pytest.mark.parametrize("pose, ref, message", _container_cases())
+def test_unusable_pose_or_reference_raises_naming_it(designs, pose, ref, message):
+    law = ControlLaw(designs["corrected"])
+    before = json.dumps(law.internal_state())
+    with pytest.raises(LawInputError, match=message):
+        law.step(0.0, pose, ref, 1e-3)
+    assert json.dumps(law.internal_state()) == before  # a rejected call changes nothing
+
+
+@pytest.mark.parametrize("t, dt, message", [
+    (None, 1e-3, r"^t must be a real number, got None"),
+    ("0", 1e-3, r"^t must be a real number, got '0'"),
+    (0.0, None, r"^dt must be a real number, got None"),
+])
+def test_time_and_step_that_are_not_numbers_raise_naming_them(designs, t, dt, message):
+    with pytest.raises(LawInputError, match=message):
+        ControlLaw(designs["corrected"]).step(t, GOOD_POSE, GOOD_REF, dt)
+
+
 # ----------------------------------------------------------------------------------------------- state
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_internal_state_round_trip_is_bit_identical(designs, scenario, ref_samples, variant):
