@@ -497,7 +497,9 @@ BAD_PARAMETERS = [
     ("UnicyclePlant", {"d1_offset": -0.5, "d1_amplitude": 0.5}, ["d1", "can reach -1", "must stay > -1"]),
     ("UnicyclePlant", {"d1_offset": 0.6}, ["d1", "can reach 0.7", "above d_max = 0.6"]),
     ("UnicyclePlant", {"method": "foo"}, ["'method'", "'foo'", "must be one of euler, rk4"]),
-    ("UnicyclePlant", {"substeps": 0}, ["'substeps'", "must be >= 1"]),
+    ("UnicyclePlant", {"substeps": 0}, ["'substeps'", "must be in [1, 10000]"]),
+    # found by the long FMU fuzz: 2^31 - 1 sub-steps per step kept the host waiting
+    ("UnicyclePlant", {"substeps": 2 ** 31 - 1}, ["'substeps'", "must be in [1, 10000]"]),
     ("UnicycleController", {"variant": "foo"}, ["'variant'", "'foo'", "must be one of"]),
     ("UnicycleReference", {"kind": "foo"}, ["'kind'", "'foo'", "must be one of figure_eight, circle"]),
     ("UnicycleReference", {"kind": "circle", "radius": 0.0}, ["radius must be > 0"]),

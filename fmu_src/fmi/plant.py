@@ -13,6 +13,9 @@ from plant_model import perturbation_from_dict
 from plant_model.perturbations import check_admissible
 
 _KINDS = ("constant", "sinusoid", "piecewise_random")
+#: Most internal sub-steps per communication step (each costs an Euler or RK4 step: more would let a parameter
+#: keep the host waiting; found by the FMU fuzz with substeps = 2^31 - 1).
+MAX_SUBSTEPS = 10_000
 
 
 def _profile_vars(i: int, default: dict) -> tuple:
@@ -45,7 +48,8 @@ class UnicyclePlant(BaseSlave):
         *_profile_vars(2, {"kind": "sinusoid", "offset": 0.5, "amplitude": 0.1, "frequency": 1.0,
                            "phase": 1.5707963267948966}),
         Var("method", "parameter", "fixed", "String", None, "Integration method: euler or rk4", "euler"),
-        Var("substeps", "parameter", "fixed", "Integer", None, "Internal sub-steps per communication step", 1),
+        Var("substeps", "parameter", "fixed", "Integer", None,
+            f"Internal sub-steps per communication step (1 to {MAX_SUBSTEPS})", 1),
         Var("v", "input", "continuous", "Real", "m/s", "Linear velocity command", 0.0),
         Var("omega", "input", "continuous", "Real", "rad/s", "Angular velocity command", 0.0),
         Var("x", "output", "continuous", "Real", "m", "Position x"),
@@ -72,8 +76,8 @@ class UnicyclePlant(BaseSlave):
             raise ValueError(f"parameter 'd_max' = {self.d_max} must satisfy 0 < d_max < 1")
         if self.method not in plant_model.UnicyclePlant.METHODS:
             raise ValueError(f"parameter 'method' = {self.method!r} must be one of {', '.join(plant_model.UnicyclePlant.METHODS)}")
-        if self.substeps < 1:
-            raise ValueError(f"parameter 'substeps' = {self.substeps} must be >= 1")
+        if not 1 <= self.substeps <= MAX_SUBSTEPS:
+            raise ValueError(f"parameter 'substeps' = {self.substeps} must be in [1, {MAX_SUBSTEPS}]")
         self._profile(1)
         self._profile(2)
 
