@@ -18,25 +18,155 @@ that is not empty and has no marker; an existing file that is not a JSON documen
 folder and ``/``; with ``root``, a path that does not lie strictly under ``root``; a path that cannot be created
 (under a regular file, on a read-only or virtual file system).
 
+Folders and files are created with the modes the user's umask gives (``0o777``/``0o666`` masked, never
+``tempfile``'s private ``0o700``/``0o600``), so others on a shared machine read the outputs when the umask lets them.
+
+Killed runs: every staging folder or file, and every ``scratch`` folder (temporary work that is no output, such as
+the FMUs extracted for a run), is named ``.<name>.partial-<pid>-<host>-<hex>`` or ``.<name>.work-<pid>-<host>-<hex>``
+after the process that made it; the next ``Staged`` or ``scratch`` in the same folder removes those whose process is
+gone (same host, dead PID), so a run killed with SIGKILL leaves nothing behind for long.
+
+Interruption: ``Stop`` is a request to stop (a signal handler sets it; see ``orchestrator.cli``), checked by the
+long-running work at safe points (between FMU builds, at each simulation step, between result files), which then
+raises ``Interrupted``; the ``with`` blocks unwind as for any failure, so the staging and scratch folders go and the
+previous outputs stay.
+
 This module lives in ``fmu_src`` (standard library only) because both the FMU build (``fmu_src.fmi.package``) and
 the orchestrator write through it, and the data flow goes one way, from ``fmu_src`` to the orchestrator.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import re
+import secrets
 import shutil
+import socket
 import tempfile
 from pathlib import Path
 
 TOOL = "unicycle-cosim"
 MARKER = f".{TOOL}"
 MARKER_TEXT = f"{TOOL}\nThis folder was written by {TOOL}; its next run or build replaces it as a whole.\n"
+#: this machine's name as it appears in the names of staging and scratch folders
+HOST = re.sub(r"[^A-Za-z0-9.-]", "_", socket.gethostname()) or "localhost"
+_OWNED_NAME = re.compile(r"^\..+\.(?:partial|work)-(?P<pid>\d+)-(?P<host>[A-Za-z0-9.-]+)-[0-9a-f]{8}$")
 
 
 class OutputError(Exception):
     """An output path the tool refuses to write (the user's input); the message names the path and the rule."""
+
+
+class Interrupted(BaseException):
+    """The work stopped at a ``Stop`` request.
+
+    A ``BaseException``, like ``KeyboardInterrupt``, so that no ``except Exception`` takes it for a failure.
+
+    Attributes
+    ----------
+    where : str
+        Where the work stopped, e.g. ``"at t = 1.234 s of 40 s"`` or ``"while building the FMUs"``.
+    signum : int or None
+        The signal that asked for the stop, if one did.
+    """
+
+    def __init__(self, where: str, signum: int | None = None):
+        super().__init__(f"interrupted {where}")
+        self.where, self.signum = where, signum
+
+
+class Stop:
+    """A request to stop the work cleanly at its next check.
+
+    ``request`` only records the request, so it is safe in a signal handler and from another thread; the work calls
+    ``check`` (or tests ``requested``, for a loop that should not format its message at every step) at points where
+    stopping leaves nothing half-done, and ``check`` raises ``Interrupted``.
+    """
+
+    def __init__(self):
+        self.requested = False
+        self.signum: int | None = None
+
+    def request(self, signum: int | None = None) -> None:
+        """Ask the work to stop; the first request's ``signum`` is kept."""
+        if not self.requested:
+            self.signum, self.requested = signum, True
+
+    def check(self, where: str) -> None:
+        """Raise ``Interrupted(where, signum)`` if a stop was requested."""
+        if self.requested:
+            raise Interrupted(where, self.signum)
+
+
+def _alive(pid: int) -> bool:
+    """True unless no process ``pid`` exists on this machine (a process of another user counts as alive)."""
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError):
+        return True
+    return True
+
+
+def remove_stale(folder: str | Path) -> list[Path]:
+    """Remove from ``folder`` the staging and scratch folders and files of processes that are gone (named after a
+    PID of this host that no longer runs, see the module docstring); return what was removed."""
+    removed = []
+    try:
+        entries = list(Path(folder).iterdir())
+    except OSError:
+        return removed
+    for path in entries:
+        match = _OWNED_NAME.match(path.name)
+        if match is None or match["host"] != HOST or _alive(int(match["pid"])):
+            continue
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path, ignore_errors=True)
+        else:
+            with contextlib.suppress(OSError):
+                path.unlink()
+        removed.append(path)
+    return removed
+
+
+def _create(parent: Path, prefix: str, file: bool = False) -> Path:
+    """Create a new folder (or empty file) ``parent/<prefix><pid>-<host>-<hex>`` with the modes the umask gives."""
+    while True:
+        path = parent / f"{prefix}{os.getpid()}-{HOST}-{secrets.token_hex(4)}"
+        try:
+            if file:
+                os.close(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+            else:
+                os.mkdir(path, 0o777)
+            return path
+        except FileExistsError:
+            continue
+
+
+@contextlib.contextmanager
+def scratch(beside: str | Path):
+    """A temporary folder ``.<name>.work-<pid>-<host>-<hex>`` beside ``beside``, for work that is no output (e.g. the
+    FMUs extracted for a run), removed on leaving; entering first removes those of killed runs (``remove_stale``).
+
+    Raises ``OutputError`` if it cannot be created there.
+    """
+    beside = Path(beside)
+    parent = beside.parent
+    remove_stale(parent)
+    try:
+        path = _create(parent, f".{beside.name}.work-")
+    except OSError as exc:
+        raise OutputError(f"no temporary folder can be created in '{parent}' "
+                          f"({(exc.strerror or str(exc)).lower()})") from None
+    try:
+        yield path
+    finally:
+        shutil.rmtree(path, ignore_errors=True)
 
 
 def owns_folder(path: str | Path) -> bool:
@@ -56,17 +186,12 @@ def owns_file(path: str | Path) -> bool:
     return isinstance(doc, dict) and doc.get("written_by") == TOOL
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
 class Staged:
     """A folder, or with ``file=True`` a file, written beside ``target`` and swapped in when complete.
 
-    A context manager: entering checks ``target`` and creates the staging folder (or empty file), which it
-    returns; leaving without an exception swaps it in, leaving with one removes it (see the module docstring).
+    A context manager: entering checks ``target``, removes the staging and scratch leftovers of killed runs beside it
+    (``remove_stale``) and creates the staging folder (or empty file), which it returns; leaving without an exception
+    swaps it in, leaving with one (``Interrupted`` included) removes it (see the module docstring).
 
     Parameters
     ----------
@@ -129,16 +254,10 @@ class Staged:
         self.check()
         parent = self.target.parent
         self._created = [p for p in (parent, *parent.parents) if not p.exists()]
-        prefix = f".{self.target.name}.partial-"
         try:
             parent.mkdir(parents=True, exist_ok=True)
-            if self.file:
-                fd, name = tempfile.mkstemp(prefix=prefix, dir=parent)
-                os.close(fd)
-                self.path = Path(name)
-            else:
-                self.path = Path(tempfile.mkdtemp(prefix=prefix, dir=parent))
-            self.path.chmod((0o666 if self.file else 0o777) & ~_umask())
+            remove_stale(parent)
+            self.path = _create(parent, f".{self.target.name}.partial-", self.file)
         except OSError as exc:
             self._discard()
             raise self._refuse(f"cannot be created there ({(exc.strerror or str(exc)).lower()})") from None

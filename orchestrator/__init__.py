@@ -1,5 +1,18 @@
-"""Closed-loop runs of the controller with the plant: in-process, or as FMUs co-simulated with fmpy."""
+"""Closed-loop runs of the controller with the plant: in-process, or as FMUs co-simulated with fmpy.
 
-from .api import Result, run
+``run`` and ``Result`` live in ``orchestrator.api``, imported on first use: importing the package (as the command
+line does before it parses its arguments) costs neither cvxpy, casadi, scipy, matplotlib nor fmpy.
+"""
 
-__all__ = ["Result", "run"]
+#: the co-simulation master algorithms (``orchestrator.cosim``)
+MASTERS = ("gauss-seidel", "jacobi")
+
+__all__ = ["MASTERS", "Result", "run"]
+
+
+def __getattr__(name):
+    if name in ("Result", "run"):
+        from . import api
+
+        return getattr(api, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

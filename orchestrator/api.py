@@ -2,7 +2,8 @@
 
 Errors: ``USER_ERRORS`` are the exceptions that mean the user's input is at fault (an argument, the scenario, a
 scenario the variant cannot be designed for, a refused output path); anything else is a failure (FMU, solver,
-numpy, law, a design whose check failed: ``VerificationError``).
+numpy, law, a design whose check failed: ``VerificationError``).  ``fmu_src.outputs.Interrupted`` (a
+``BaseException``) means the work stopped at the request of a ``fmu_src.outputs.Stop`` passed in.
 """
 
 from __future__ import annotations
@@ -14,15 +15,14 @@ from pathlib import Path
 import numpy as np
 
 from fmu_src.design import DEFAULT_VARIANT, Design, DesignError, design as make_design
-from fmu_src.outputs import OutputError, Staged
+from fmu_src.outputs import OutputError, Staged, Stop
 from fmu_src.scenario import Scenario, ScenarioError
 
-from . import inprocess, plots
+from . import MASTERS, inprocess, plots
 from .results import write_csv, write_violations
-from .summary import summarise
+from .summary import run_label, summarise
 
 ENGINES = ("fmpy", "in-process")
-MASTERS = ("gauss-seidel", "jacobi")
 #: the default results folder: a run of scenario S with variant V goes to ``results/S-V``
 RESULTS = Path("results")
 
@@ -66,19 +66,27 @@ class Result:
             self.write_into(folder, with_plots)
         return Path(out_dir)
 
-    def write_into(self, folder: Path, with_plots: bool = True) -> None:
+    def write_into(self, folder: Path, with_plots: bool = True, stop: Stop | None = None) -> None:
         """Write summary.json, results.csv, design.json, the plots and, when a constraint was violated,
         violations.csv (every violating sample with its time and excess) into ``folder``, the staging folder of a
-        ``Staged`` results folder (``write`` makes one; the command line makes it before the run starts)."""
+        ``Staged`` results folder (``write`` makes one; the command line makes it before the run starts).
+
+        ``stop`` is checked before each file (``Interrupted``, which makes ``Staged`` discard the folder)."""
+        stop = stop or Stop()
+        writing = "while writing the results"
+        stop.check(writing)
         write_csv(self.signals, folder / "results.csv")
         if not self.satisfied:
             sc = self.scenario
+            stop.check(writing)
             write_violations(self.signals, {"x": sc.x_set, "y": sc.y_set, "v": sc.v_set, "omega": sc.omega_set},
                              folder / "violations.csv")
+        stop.check(writing)
         self.design.to_json(folder / "design.json")
         if with_plots:
-            title = f"{self.summary['scenario']}, {self.summary['variant']}, {self.summary['engine']}"
-            plots.plot_all(self.signals, self.scenario, folder, title)
+            stop.check(writing)
+            plots.plot_all(self.signals, self.scenario, folder, run_label(self.summary))
+        stop.check(writing)
         (folder / "summary.json").write_text(json.dumps(self.summary, indent=2) + "\n")
         self.files = sorted(p.name for p in folder.iterdir())
 
@@ -90,7 +98,8 @@ def resolve_scenario(scenario) -> Scenario:
 
 def run(scenario="paper", variant: str = DEFAULT_VARIANT, engine: str = "fmpy", master: str = "gauss-seidel",
         stop_time: float | None = None, step: float | None = None, fmu_dir: str | Path | None = None,
-        progress=None, allow_unverified: bool = False) -> Result:
+        progress=None, allow_unverified: bool = False, stop: Stop | None = None,
+        scratch_beside: str | Path | None = None) -> Result:
     """Run the closed loop and summarise it.
 
     Parameters
@@ -102,9 +111,13 @@ def run(scenario="paper", variant: str = DEFAULT_VARIANT, engine: str = "fmpy", 
     stop_time, step : override the scenario's, validated by the scenario's own rules (``ScenarioError``, e.g.
         a step above the MPC application time h); the design and the FMUs stay the scenario's.
     fmu_dir : where the FMUs are (built there first if missing or stale).
-    progress : optional callable (done, total).
+    progress : optional callable ``progress(t, stop_time)``, called as the simulated time t advances.
     allow_unverified : use a design whose a-posteriori check failed (else ``VerificationError`` before any
         FMU is built or any simulation runs).
+    stop : optional ``fmu_src.outputs.Stop``; once requested (e.g. from a signal handler or another thread) the
+        run stops at its next check: after the design, between FMU builds and loads, before every step.
+    scratch_beside : the fmpy engine extracts the FMUs into a hidden folder beside this path, removed after the
+        run (default: in the system's temporary folder; see ``fmu_src.outputs.scratch``).
 
     Raises
     ------
@@ -112,28 +125,34 @@ def run(scenario="paper", variant: str = DEFAULT_VARIANT, engine: str = "fmpy", 
         The user's input is at fault (``USER_ERRORS``).
     VerificationError
         The design's a-posteriori check failed and ``allow_unverified`` is false (a failure, not the input).
+    fmu_src.outputs.Interrupted
+        ``stop`` was requested.
     """
     sc = resolve_scenario(scenario)
     if engine not in ENGINES:
         raise UsageError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
     if master not in MASTERS:
         raise UsageError(f"master must be one of {', '.join(MASTERS)}, got {master!r}")
-    stop_time, step = _horizon(sc, stop_time, step)
+    stop_time, step = horizon(sc, stop_time, step)
+    stop = stop or Stop()
     d = make_design(sc, variant, allow_unverified)
+    stop.check("while designing the controller")
     if engine == "in-process":
-        signals, wall = inprocess.simulate(sc, d, stop_time, step, progress)
+        signals, wall = inprocess.simulate(sc, d, stop_time, step, progress, stop)
         summary = summarise(signals, sc, variant, "in-process", wall, step)
     else:
         from . import cosim
 
         signals, wall = cosim.simulate(sc, variant, stop_time, step, master=master, fmu_dir=fmu_dir,
-                                       progress=progress, allow_unverified=allow_unverified)
+                                       progress=progress, allow_unverified=allow_unverified, stop=stop,
+                                       scratch_beside=scratch_beside)
         summary = summarise(signals, sc, variant, "fmpy", wall, step, master=master)
     return Result(signals=signals, summary=summary, design=d, scenario=sc)
 
 
-def _horizon(sc: Scenario, stop_time: float | None, step: float | None) -> tuple[float, float]:
-    """The run's stop time and step: the scenario's, or overrides that pass the scenario's own validation."""
+def horizon(sc: Scenario, stop_time: float | None, step: float | None) -> tuple[float, float]:
+    """The run's stop time and step: the scenario's, or overrides that pass the scenario's own validation
+    (``ScenarioError`` naming the override and the rule)."""
     changes = {k: v for k, v in (("stop_time", stop_time), ("step_size", step)) if v is not None}
     if not changes:
         return sc.stop_time, sc.step_size

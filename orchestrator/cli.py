@@ -8,9 +8,18 @@ Exit status of ``design``, ``build`` and ``run``:
    it in the design JSON);
 2  the user's input: a bad argument, a bad scenario, a scenario the variant cannot be designed for, or a refused
    output path (``orchestrator.api.USER_ERRORS``); checked before any design or simulation starts;
-3  ``run`` only: a constraint was violated (the results are still written).
+3  ``run`` only: a constraint was violated (the results are still written);
+130, 143  stopped by SIGINT (Ctrl-C) or SIGTERM: the work stops at its next safe point (between two designs or
+   FMU builds, before a simulation step, between two result files), the FMUs are terminated and freed, the
+   temporary and staging folders removed, the previous outputs left as they were, and one line says where
+   ("interrupted at t = 1.234 s of 40 s (SIGINT)").
 
-``check`` exits with the number of problems found.  Errors are one line on stderr.
+``check`` exits with the number of problems found.  Errors are one line on stderr.  Progress goes to stderr (none
+with ``--quiet``): the FMU build as one step ("building the FMUs into D/ ... done in 7.9 s"), then a bar with the
+simulated time, its rate (simulated seconds per wall-clock second) and the time left.
+
+Start-up: this module imports only the standard library and numpy; each sub-command imports what it needs
+(cvxpy, casadi, scipy, matplotlib, fmpy) once the arguments are parsed, so ``--help`` and argument errors are fast.
 
 Outputs (``run --out``, default ``results/<scenario>-<variant>``; ``build --out-dir`` and the FMUs ``run
 --fmu-dir`` rebuilds; ``design --out``) are written through ``fmu_src.outputs.Staged``: staged beside the target and
@@ -21,41 +30,93 @@ it is empty, an existing file only if it is a design JSON this tool wrote (or wi
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
 import sys
+import threading
+import time
 import warnings
 from pathlib import Path
 
-from fmu_src.design import DEFAULT_VARIANT, VARIANTS, DesignError, describe_failures, design as make_design
-from fmu_src.outputs import Staged
-from fmu_src.scenario import ScenarioError
+from fmu_src.design_document import DEFAULT_VARIANT, VARIANTS
+from fmu_src.outputs import Interrupted, Staged, Stop
 
-from .api import MASTERS, RESULTS, USER_ERRORS, default_out, resolve_scenario, run
+from . import MASTERS
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_VIOLATION = 0, 1, 2, 3
+#: the signals that stop a command cleanly; its exit status is then 128 + the signal number (130, 143)
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+BAR_FORMAT = ("{desc}: {percentage:3.0f}%|{bar}| t = {n:.1f}/{total:g} s [{elapsed}<{remaining}, "
+              "{rate_noinv_fmt}]")
 
 
-def _progress_bar(quiet: bool, desc: str):
+@contextlib.contextmanager
+def _stop_on_signals():
+    """A ``Stop`` that SIGINT and SIGTERM request while the block runs (the previous handlers are restored after).
+
+    The handler only records the request: the work stops at its next check, never from inside an FMU call or a
+    ctypes callback.  Outside the main thread, where Python cannot install handlers, the signals keep theirs.
+    """
+    stop = Stop()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+    previous = {sig: signal.signal(sig, lambda signum, frame: stop.request(signum)) for sig in STOP_SIGNALS}
+    try:
+        yield stop
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+@contextlib.contextmanager
+def _step(quiet: bool, text: str):
+    """Show ``text`` as one step on stderr: "<text> ... done in 7.9 s" (or "failed", "stopped")."""
     if quiet:
-        return None, lambda: None
+        yield
+        return
+    print(f"{text} ... ", end="", file=sys.stderr, flush=True)
+    t0 = time.perf_counter()
+    try:
+        yield
+    except Interrupted:
+        print("stopped", file=sys.stderr)
+        raise
+    except BaseException:
+        print("failed", file=sys.stderr)
+        raise
+    print(f"done in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+
+
+@contextlib.contextmanager
+def _simulation_bar(quiet: bool, desc: str):
+    """A ``progress(t, stop_time)`` callback drawing, from its first call on (when the simulation starts), a bar of
+    the simulated time, its rate (simulated seconds per wall-clock second) and the time left on stderr; None with
+    ``quiet``."""
+    if quiet:
+        yield None
+        return
     from tqdm import tqdm
 
-    bar = tqdm(total=100, desc=desc, unit="%", leave=False, file=sys.stderr,
-               bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed}<{remaining}")
-    state = {"last": 0}
+    bars = []
 
-    def update(done, total):
-        pct = int(100 * done / max(total, 1))
-        if pct > state["last"]:
-            bar.update(pct - state["last"])
-            state["last"] = pct
+    def progress(t: float, stop_time: float) -> None:
+        if not bars:
+            bars.append(tqdm(total=stop_time, desc=desc, unit="s", leave=False, file=sys.stderr,
+                             bar_format=BAR_FORMAT))
+        bars[0].update(t - bars[0].n)
 
-    return update, bar.close
+    try:
+        yield progress
+    finally:
+        for bar in bars:
+            bar.close()
 
 
 def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="paper", help="preset name or TOML file (default: paper)")
     p.add_argument("--variant", default=DEFAULT_VARIANT, choices=VARIANTS, help="controller variant")
-    p.add_argument("--quiet", action="store_true", help="no progress bar, no text summary")
+    p.add_argument("--quiet", action="store_true", help="no progress, no text summary")
     p.add_argument("--allow-unverified", action="store_true",
                    help="use a design whose a-posteriori LMI check failed (recorded in the design JSON)")
 
@@ -95,37 +156,39 @@ def _fail(code: int, message: str) -> int:
     return code
 
 
+def _interrupted(where: str, signum: int) -> int:
+    """Report a stop by the signal ``signum`` in one line; its exit status, 128 + ``signum``."""
+    what = f"interrupted {where}" if where else "interrupted"
+    print(f"unicycle-cosim: {what} ({signal.Signals(signum).name})", file=sys.stderr)
+    return 128 + signum
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
-    with warnings.catch_warnings():
-        if getattr(args, "quiet", False):
+    if args.command == "check":
+        from .compliance import check_fmus
+
+        return min(check_fmus(args.fmus), 255)
+    with warnings.catch_warnings(), _stop_on_signals() as stop:
+        if args.quiet:
             warnings.simplefilter("ignore")
-        return _dispatch(args)
+        return _dispatch(args, stop)
 
 
-def _dispatch(args) -> int:
+def _dispatch(args, stop: Stop) -> int:
     try:
+        from fmu_src.design import DesignError
+        from fmu_src.scenario import ScenarioError
+
+        from .api import USER_ERRORS
+
         if args.command == "design":
-            return _design(args)
+            return _design(args, stop)
         if args.command == "run":
-            return _run(args)
-        if args.command == "build":
-            from fmu_src.fmi.package import build_all
-
-            sc = resolve_scenario(args.scenario)
-            update, close = _progress_bar(args.quiet, "building FMUs")
-            try:
-                paths = build_all(sc, args.variant, Path(args.out_dir), progress=update,
-                                  allow_unverified=args.allow_unverified)
-            finally:
-                close()
-            for p in paths:
-                print(p)
-            return EXIT_OK
-        if args.command == "check":
-            from .compliance import check_fmus
-
-            return min(check_fmus(args.fmus), 255)
+            return _run(args, stop)
+        return _build(args, stop)
+    except Interrupted as exc:
+        return _interrupted(exc.where, exc.signum)
     except USER_ERRORS as exc:
         if isinstance(exc, ScenarioError):
             return _fail(EXIT_USAGE, f"bad scenario: {exc}")
@@ -133,24 +196,32 @@ def _dispatch(args) -> int:
             return _fail(EXIT_USAGE, f"scenario not designable for this variant: {exc}")
         return _fail(EXIT_USAGE, str(exc))
     except Exception as exc:  # FMU, solver, numpy or law errors, an unverified design
+        if stop.requested:  # e.g. the compiler of an FMU build, stopped by the same Ctrl-C
+            return _interrupted("", stop.signum)
         return _fail(EXIT_FAILURE, f"{type(exc).__name__}: {exc}")
-    return EXIT_OK
 
 
 def _target(args, sc, name: str = "") -> tuple[Path, Path | None]:
     """The output path the user chose (no root), or the default under ``results/`` (root ``results``)."""
+    from .api import RESULTS, default_out
+
     if args.out:
         return Path(args.out), None
     return default_out(sc, args.variant) / name, RESULTS
 
 
-def _design(args) -> int:
+def _design(args, stop: Stop) -> int:
+    from fmu_src.design import design as make_design
+
+    from .api import resolve_scenario
+
     sc = resolve_scenario(args.scenario)
     out, root = _target(args, sc, "design.json")
     with Staged(out, "design file", root=root, file=True, force=args.force) as tmp:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             d = make_design(sc, args.variant, args.allow_unverified)
+        stop.check("while designing the controller")
         d.to_json(tmp)
     if not args.quiet:
         for w in caught:
@@ -164,26 +235,45 @@ def _design(args) -> int:
     return EXIT_OK
 
 
-def _run(args) -> int:
+def _build(args, stop: Stop) -> int:
+    from fmu_src.fmi.package import build_all
+
+    from .api import resolve_scenario
+
+    sc = resolve_scenario(args.scenario)
+    Staged(args.out_dir, "FMU folder").check()  # a refusal comes before the step line
+    with _step(args.quiet, f"building the FMUs into {args.out_dir}/"):
+        paths = build_all(sc, args.variant, Path(args.out_dir), allow_unverified=args.allow_unverified, stop=stop)
+    for p in paths:
+        print(p)
+    return EXIT_OK
+
+
+def _run(args, stop: Stop) -> int:
+    from fmu_src.design import describe_failures
+
+    from .api import horizon, resolve_scenario, run
+
     sc = resolve_scenario(args.scenario)
     out, root = _target(args, sc)
     with Staged(out, "results folder", root=root) as folder:  # refused here, before the design and the run
-        if not args.in_process and not args.quiet:
-            from fmu_src.fmi.package import is_current
+        horizon(sc, args.stop_time, args.step)  # so is a bad --stop-time or --step, before any build
+        if not args.in_process:
+            from fmu_src.fmi.package import build_all, is_current
 
             if not is_current(sc, args.variant, args.fmu_dir, args.allow_unverified):
-                print(f"building the FMUs into {args.fmu_dir}/ (missing or stale)", file=sys.stderr)
-        update, close = _progress_bar(args.quiet, f"{'in-process' if args.in_process else 'co-simulation'} "
-                                                  f"{sc.name}/{args.variant}")
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                result = run(sc, variant=args.variant, engine="in-process" if args.in_process else "fmpy",
-                             master=args.master, stop_time=args.stop_time, step=args.step, fmu_dir=args.fmu_dir,
-                             progress=update, allow_unverified=args.allow_unverified)
-        finally:
-            close()
-        result.write_into(folder)
+                Staged(args.fmu_dir, "FMU folder").check()
+                with _step(args.quiet, f"building the FMUs into {args.fmu_dir}/ (missing or stale)"):
+                    build_all(sc, args.variant, Path(args.fmu_dir), allow_unverified=args.allow_unverified,
+                              stop=stop)
+        desc = f"{'in-process' if args.in_process else 'co-simulation'} {sc.name}/{args.variant}"
+        with _simulation_bar(args.quiet, desc) as progress, warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            result = run(sc, variant=args.variant, engine="in-process" if args.in_process else "fmpy",
+                         master=args.master, stop_time=args.stop_time, step=args.step, fmu_dir=args.fmu_dir,
+                         progress=progress, allow_unverified=args.allow_unverified, stop=stop,
+                         scratch_beside=Path(out).resolve())
+        result.write_into(folder, stop=stop)
     if not result.design.verification["passed"]:
         print(f"unicycle-cosim: warning: unverified design used (--allow-unverified): "
               f"{describe_failures(result.design.verification)}", file=sys.stderr)

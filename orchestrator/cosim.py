@@ -10,12 +10,16 @@ parallel hosts such as libcosim do; the plant therefore applies each command one
 
 The controller is evaluated at every point t_0..t_N (like the in-process loop), the plant and the reference are
 stepped N times.  Values go through preallocated ctypes arrays: nothing is looked up or parsed per step.
+
+The FMUs are extracted into a ``fmu_src.outputs.scratch`` folder (hidden, named after this process, removed after
+the run, or at the next start if the run was killed), beside the results where the caller says so.  A ``Stop`` request is honoured between two FMU loads and
+before each step, never during an FMU call: the FMUs are then terminated and freed, the folder removed, and
+``Interrupted`` raised.
 """
 
 from __future__ import annotations
 
 import ctypes
-import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -28,8 +32,21 @@ from fmpy.logging import addLoggerProxy
 
 from fmu_src.fmi.package import ensure_built
 from fmu_src.law import DIAGNOSTIC_NAMES
+from fmu_src.outputs import TOOL, Stop, scratch
 
 from .results import COMMANDS, POSE, REFERENCE, to_array
+
+
+def _extraction_beside(beside) -> Path:
+    """Where the scratch folder goes: beside ``beside``, or in the system's temporary folder when ``beside`` is None
+    or its file URI holds a percent escape other than ``%20`` (a path with ``@``, ``%``, ``+``, ``#``, a non-ASCII
+    letter, ...): fmpy passes the resource location as a URI, and the FMUs' pythonfmu 0.7.0 layer crashes the
+    process at ``fmi2Instantiate`` when it is such a URI."""
+    if beside is not None:
+        beside = Path(beside).resolve()
+        if "%" not in beside.as_uri().replace("%20", ""):
+            return beside
+    return Path(tempfile.gettempdir()) / TOOL
 
 
 class FMUError(RuntimeError):
@@ -150,74 +167,96 @@ class Port:
 
 
 def simulate(scenario, variant: str, stop_time: float, step: float, master: str = "gauss-seidel",
-             fmu_dir=None, progress=None, allow_unverified: bool = False):
+             fmu_dir=None, progress=None, allow_unverified: bool = False, stop: Stop | None = None,
+             scratch_beside=None):
     """Co-simulate the three FMUs; returns (signals, wall_time_s) like ``inprocess.simulate``.
 
-    The FMUs in ``fmu_dir`` (default ``build/fmus``) are rebuilt first when missing or stale (``ensure_built``:
-    a folder holding files the tool did not write is refused, never overwritten)."""
+    Parameters
+    ----------
+    scenario, variant, stop_time, step, master
+        The run (``master``: ``"gauss-seidel"`` or ``"jacobi"``, see the module docstring).
+    fmu_dir : str or Path, optional
+        The FMUs (default ``build/fmus``), rebuilt first when missing or stale (``ensure_built``: a folder holding
+        files the tool did not write is refused, never overwritten).
+    progress : callable, optional
+        ``progress(t, stop_time)`` as the simulated time t advances, and once at the end.
+    allow_unverified : bool
+        Passed to the build.
+    stop : fmu_src.outputs.Stop, optional
+        Checked during the build, between FMU loads and before every step (``Interrupted``).
+    scratch_beside : str or Path, optional
+        The FMUs are extracted into a hidden folder beside this path (default, and for a path the FMUs cannot be
+        loaded from: in the system's temporary folder; see ``_extraction_beside``).
+    """
+    stop = stop or Stop()
+    if master not in ("gauss-seidel", "jacobi"):
+        raise ValueError(f"unknown master {master!r}")
     fmu_dir = Path(fmu_dir or "build/fmus")
-    paths = ensure_built(scenario, variant, fmu_dir, allow_unverified=allow_unverified)
-    workdir = Path(tempfile.mkdtemp(prefix="unicycle-cosim-"))
-    slaves = []
-    try:
-        ref = Slave(paths["UnicycleReference"], "reference", workdir)
-        ctrl = Slave(paths["UnicycleController"], "controller", workdir)
-        plant = Slave(paths["UnicyclePlant"], "plant", workdir)
-        slaves = [ref, ctrl, plant]
-        for s in slaves:
-            s.start(0.0)
-        ref_out = ref.port(REFERENCE, "out")
-        ctrl_in = ctrl.port((*POSE, *REFERENCE), "in")
-        ctrl_out = ctrl.port((*COMMANDS, *DIAGNOSTIC_NAMES), "out")
-        plant_in = plant.port(COMMANDS, "in")
-        plant_out = plant.port(POSE, "out")
-        for p in (ref_out, ctrl_in, ctrl_out, plant_in, plant_out):
-            p.bind()
-        n = int(round(stop_time / step))
-        chunk = max(1, n // 100)
-        rows = []
-        t0 = time.perf_counter()
-        pose, refv = plant_out.get(), ref_out.get()
-        if master == "gauss-seidel":
-            for k in range(n + 1):
-                t = k * step
-                ctrl_in.set(pose + refv)
-                ctrl.step(t, step)
+    paths = ensure_built(scenario, variant, fmu_dir, allow_unverified=allow_unverified, stop=stop)
+    n = int(round(stop_time / step))
+    every = max(1, n // 1000)
+    rows = []
+    with scratch(_extraction_beside(scratch_beside)) as workdir:
+        slaves = []
+        try:
+            for name, instance in (("UnicycleReference", "reference"), ("UnicycleController", "controller"),
+                                   ("UnicyclePlant", "plant")):
+                stop.check("while loading the FMUs")
+                slaves.append(Slave(paths[name], instance, workdir))
+            for s in slaves:
+                stop.check("while loading the FMUs")
+                s.start(0.0)
+            ref, ctrl, plant = slaves
+            ref_out = ref.port(REFERENCE, "out")
+            ctrl_in = ctrl.port((*POSE, *REFERENCE), "in")
+            ctrl_out = ctrl.port((*COMMANDS, *DIAGNOSTIC_NAMES), "out")
+            plant_in = plant.port(COMMANDS, "in")
+            plant_out = plant.port(POSE, "out")
+            for p in (ref_out, ctrl_in, ctrl_out, plant_in, plant_out):
+                p.bind()
+            t0 = time.perf_counter()
+            pose, refv = plant_out.get(), ref_out.get()
+            if master == "gauss-seidel":
+                for k in range(n + 1):
+                    t = k * step
+                    if stop.requested:
+                        stop.check(f"at t = {t:.6g} s of {stop_time:g} s")
+                    ctrl_in.set(pose + refv)
+                    ctrl.step(t, step)
+                    cmd = ctrl_out.get()
+                    rows.append((t, *pose, *refv, *cmd))
+                    if k < n:
+                        plant_in.set(cmd[:2])
+                        plant.step(t, step)
+                        ref.step(t, step)
+                        pose, refv = plant_out.get(), ref_out.get()
+                    if progress is not None and k % every == 0:
+                        progress(t, stop_time)
+            else:
                 cmd = ctrl_out.get()
-                rows.append((t, *pose, *refv, *cmd))
-                if k < n:
+                for k in range(n + 1):
+                    t = k * step
+                    if stop.requested:
+                        stop.check(f"at t = {t:.6g} s of {stop_time:g} s")
+                    ctrl_in.set(pose + refv)
                     plant_in.set(cmd[:2])
-                    plant.step(t, step)
-                    ref.step(t, step)
-                    pose, refv = plant_out.get(), ref_out.get()
-                if progress is not None and k % chunk == 0:
-                    progress(k, n)
-        elif master == "jacobi":
-            cmd = ctrl_out.get()
-            for k in range(n + 1):
-                t = k * step
-                ctrl_in.set(pose + refv)
-                plant_in.set(cmd[:2])
-                ctrl.step(t, step)
-                if k < n:
-                    plant.step(t, step)
-                    ref.step(t, step)
-                cmd = ctrl_out.get()
-                rows.append((t, *pose, *refv, *cmd))
-                if k < n:
-                    pose, refv = plant_out.get(), ref_out.get()
-                if progress is not None and k % chunk == 0:
-                    progress(k, n)
-        else:
-            raise ValueError(f"unknown master {master!r}")
-        wall = time.perf_counter() - t0
-        if progress is not None:
-            progress(n, n)
-    finally:
-        for s in slaves:
-            try:
-                s.close()
-            except Exception:
-                pass
-        shutil.rmtree(workdir, ignore_errors=True)
+                    ctrl.step(t, step)
+                    if k < n:
+                        plant.step(t, step)
+                        ref.step(t, step)
+                    cmd = ctrl_out.get()
+                    rows.append((t, *pose, *refv, *cmd))
+                    if k < n:
+                        pose, refv = plant_out.get(), ref_out.get()
+                    if progress is not None and k % every == 0:
+                        progress(t, stop_time)
+            wall = time.perf_counter() - t0
+        finally:
+            for s in slaves:
+                try:
+                    s.close()
+                except Exception:
+                    pass
+    if progress is not None:
+        progress(stop_time, stop_time)
     return to_array(rows), wall

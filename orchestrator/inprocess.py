@@ -5,14 +5,19 @@ from __future__ import annotations
 import time
 
 from fmu_src.law import ControlLaw
+from fmu_src.outputs import Stop
 from plant_model import UnicyclePlant
 
 from .results import to_array
 
 
-def simulate(scenario, design, stop_time: float, step: float, progress=None):
+def simulate(scenario, design, stop_time: float, step: float, progress=None, stop: Stop | None = None):
     """Run the loop from 0 to ``stop_time``; the law is evaluated at every point k*step, k = 0..N, and the plant
-    stepped N times with the command held (zero-order hold).  Returns (signals, wall_time_s)."""
+    stepped N times with the command held (zero-order hold).  Returns (signals, wall_time_s).
+
+    ``progress(t, stop_time)`` is called as the simulated time t advances and once at the end; ``stop`` (a
+    ``fmu_src.outputs.Stop``) is checked before every step (``Interrupted``)."""
+    stop = stop or Stop()
     law = ControlLaw(design)
     ref = scenario.reference()
     plant = UnicyclePlant(scenario.pose0, scenario.d1, scenario.d2)
@@ -20,9 +25,11 @@ def simulate(scenario, design, stop_time: float, step: float, progress=None):
     rows = []
     append = rows.append
     t0 = time.perf_counter()
-    chunk = max(1, n // 100)
+    every = max(1, n // 1000)
     for k in range(n + 1):
         t = k * step
+        if stop.requested:
+            stop.check(f"at t = {t:.6g} s of {stop_time:g} s")
         r = ref.sample(t)
         pose = plant.pose
         rv = (r.x, r.y, r.theta, r.v, r.omega)
@@ -30,9 +37,9 @@ def simulate(scenario, design, stop_time: float, step: float, progress=None):
         append((t, *pose, *rv, v, w, *diag.values()))
         if k < n:
             plant.step(t, step, v, w)
-        if progress is not None and k % chunk == 0:
-            progress(k, n)
+        if progress is not None and k % every == 0:
+            progress(t, stop_time)
     wall = time.perf_counter() - t0
     if progress is not None:
-        progress(n, n)
+        progress(stop_time, stop_time)
     return to_array(rows), wall

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -157,6 +158,69 @@ def test_run_figures_are_real_pngs(short_run, png):
     assert float(np.std(img[..., :3])) > 0.01  # not a blank image
 
 
+# ----------------------------------------------------------------------------------------------- start-up
+HEAVY = ("cvxpy", "casadi", "scipy", "matplotlib", "fmpy")
+PROBE = """
+import sys
+from orchestrator import cli
+try:
+    cli.main(sys.argv[1:])
+except SystemExit as exc:
+    print("exit", exc.code)
+print("heavy:", [m for m in {heavy!r} if m in sys.modules])
+"""
+
+
+@pytest.mark.parametrize("argv, code", [
+    (["--help"], 0),
+    (["run", "--help"], 0),
+    (["run", "--stop-time", "soon"], 2),
+    (["design", "--variant", "magic"], 2),
+    (["frobnicate"], 2),
+])
+def test_help_and_argument_errors_import_no_heavy_module(argv, code):
+    """--help and argument errors need neither cvxpy, casadi, scipy, matplotlib nor fmpy (a fresh interpreter)."""
+    proc = subprocess.run([sys.executable, "-c", PROBE.format(heavy=HEAVY), *argv], capture_output=True, text=True,
+                          timeout=120)
+    lines = proc.stdout.splitlines()
+    assert f"exit {code}" in lines, proc.stdout + proc.stderr
+    assert lines[-1] == "heavy: []", lines[-1]
+
+
+def test_the_package_imports_run_on_first_use():
+    probe = ("import sys, orchestrator; light = 'cvxpy' not in sys.modules; from orchestrator import Result, run; "
+             "import orchestrator.api as api; print(light, run is api.run, Result is api.Result, "
+             "orchestrator.MASTERS == api.MASTERS)")
+    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
+    assert proc.stdout.split() == ["True"] * 4, proc.stdout + proc.stderr
+    import orchestrator
+
+    with pytest.raises(AttributeError, match="no attribute 'nothing'"):
+        orchestrator.nothing  # noqa: B018
+
+
+# ----------------------------------------------------------------------------------------------- progress
+def _visible(err: str) -> list[str]:
+    """stderr as a terminal shows it: the text after each line's last carriage return."""
+    return [ln for ln in (seg.split("\r")[-1].rstrip() for seg in err.split("\n")) if ln.strip()]
+
+
+def test_progress_bar_shows_the_simulated_time_rate_and_eta(tmp_path, capsys):
+    assert main(["run", "--in-process", "--stop-time", "4", "--out", str(tmp_path / "r")]) == EXIT_OK
+    err = capsys.readouterr().err
+    frames = re.findall(r"in-process paper/corrected: +\d+%\|[^|]*\| t = ([0-9.]+)/4 s "
+                        r"\[\d\d:\d\d<(?:\?|\d\d:\d\d), +(?:\?|[0-9.]+)s/s\]", err)
+    assert len(frames) >= 2 and frames[0] == "0.0", err
+    assert re.search(r"\d\d:\d\d<\d\d:\d\d, +[0-9.]+s/s\]", err), err  # an estimate and a rate once running
+    assert _visible(err) == [], err  # the bar is cleared at the end
+
+
+def test_quiet_writes_nothing_on_stderr(tmp_path, capsys):
+    assert main(["run", "--in-process", "--stop-time", "0.2", "--out", str(tmp_path / "r"), "--quiet"]) == EXIT_OK
+    assert main(["design", "--out", str(tmp_path / "d.json"), "--quiet"]) == EXIT_OK
+    assert capsys.readouterr().err == ""
+
+
 # ----------------------------------------------------------------------------------------------- bad scenarios
 def test_malformed_scenario_value_exits_2_naming_the_field(tmp_path, capsys):
     path = _scenario_file(tmp_path, "bad_dmax", perturbations={"d_max": 1.5})
@@ -292,15 +356,20 @@ def test_failure_during_the_simulation_writes_nothing(tmp_path, monkeypatch, cap
 @pytest.mark.parametrize("args, expected", [
     (["--stop-time", "-1"], "stop_time: must be > 0"),
     (["--stop-time", "nan"], "stop_time: must be finite"),
+    (["--stop-time", "inf"], "stop_time: must be finite, got inf"),
+    (["--stop-time", "1e9"], "steps exceeds the limit of 10000000 (MAX_SAMPLES)"),
     (["--step", "0"], "step_size: must be > 0"),
     (["--stop-time", "0.2", "--step", "0.5"], "step_size: must not exceed stop_time"),
     # h = 0.05 in the paper scenario; the TOML refuses a step above it, so must the command line
     (["--stop-time", "0.2", "--step", "0.1"], "mpc.application_time: h must be >= step_size (0.1)"),
+    (["--step", "0.1"], "mpc.application_time: h must be >= step_size (0.1)"),
+    (["--step", "0.0015"], "stop_time: 40 s is not a whole number of steps of step_size = 0.0015 s"),
 ])
 def test_bad_stop_time_or_step_exits_2_by_the_scenario_rules(tmp_path, capsys, monkeypatch, args, expected):
     def must_not_run(*a, **k):
-        raise AssertionError("the simulation ran")
+        raise AssertionError("the design or the simulation ran")
 
+    monkeypatch.setattr(api, "make_design", must_not_run)
     monkeypatch.setattr(api.inprocess, "simulate", must_not_run)
     out = tmp_path / "r"
     assert main(["run", "--in-process", *args, "--out", str(out), "--quiet"]) == EXIT_USAGE
@@ -308,6 +377,25 @@ def test_bad_stop_time_or_step_exits_2_by_the_scenario_rules(tmp_path, capsys, m
     assert err.startswith("unicycle-cosim: error: bad scenario: the run's ") and expected in err, err
     assert len(err.splitlines()) == 1
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("changes, expected", [
+    ({"mpc": {"horizon": 100000}}, "mpc.horizon: N must lie in [1, 50] (MAX_HORIZON), got 100000"),
+    ({"reference": {"wx": 0.0, "wy": 0.0}}, "reference: a figure_eight with ax*wx = ay*wy = 0 stands still"),
+])
+def test_scenario_beyond_the_limits_exits_2_before_any_work(tmp_path, capsys, monkeypatch, changes, expected):
+    def must_not_run(*a, **k):
+        raise AssertionError("the design or the simulation ran")
+
+    monkeypatch.setattr(api, "make_design", must_not_run)
+    monkeypatch.setattr(api.inprocess, "simulate", must_not_run)
+    path = _scenario_file(tmp_path, "beyond", **changes)
+    out = tmp_path / "r"
+    assert main(["run", "--in-process", "--scenario", str(path), "--out", str(out), "--quiet"]) == EXIT_USAGE
+    err = capsys.readouterr().err
+    assert err.startswith("unicycle-cosim: error: bad scenario: ") and expected in err, err
+    assert len(err.splitlines()) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["beyond.toml"]
 
 
 def test_the_step_is_applied(tmp_path):

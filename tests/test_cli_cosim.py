@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import random
+import re
 import shutil
 import subprocess
 import sys
@@ -15,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from fmu_src.fmi.package import STAMP, build_all, ensure_built, is_current
+from fmu_src.fmi.package import STAMP, build_all, ensure_built, fmu_digests, is_current
 from fmu_src.outputs import MARKER
 from fmu_src.scenario import Scenario
 from orchestrator import cli
@@ -53,6 +54,12 @@ def main(capsys, *argv):
     return code, out, err
 
 
+def visible_lines(err: str) -> list[str]:
+    """stderr as a terminal shows it (the text after each line's last carriage return), without progress bars."""
+    lines = [seg.split("\r")[-1].rstrip() for seg in err.split("\n")]
+    return [ln for ln in lines if ln.strip() and "%|" not in ln]
+
+
 def shell(*argv) -> subprocess.CompletedProcess:
     return subprocess.run([str(EXE), *map(str, argv)], capture_output=True, text=True, timeout=300)
 
@@ -65,6 +72,14 @@ def assert_no_results(out: Path) -> None:
 
 def corrupt_bytes() -> bytes:
     return random.Random(99).randbytes(4096)
+
+
+def vouch_for(folder: Path) -> None:
+    """Make the build stamp in ``folder`` record the FMU files as they are now (a forged stamp: a real build never
+    records a corrupt FMU), so that a run loads them instead of rebuilding them."""
+    stamp = json.loads((folder / STAMP).read_text())
+    stamp["fmus"] = fmu_digests(folder)
+    (folder / STAMP).write_text(json.dumps(stamp))
 
 
 # ----------------------------------------------------------------------------------------------- fixtures
@@ -101,14 +116,16 @@ def tight_fmus(tmp_path_factory, tight) -> Path:
 
 @pytest.fixture
 def corrupt_dir(built, paper, tmp_path) -> Path:
-    """A folder the tool wrote (marker) with a current build-stamp.json and real reference and controller FMUs, but
-    a corrupt UnicyclePlant.fmu."""
+    """A folder the tool wrote (marker) with real reference and controller FMUs, a corrupt UnicyclePlant.fmu and a
+    build stamp forged to vouch for it (``vouch_for``), so that ``run`` loads the corrupt FMU."""
     d = tmp_path / "corrupt-fmus"
     d.mkdir()
     ensure_built(paper, "corrected", built)  # refresh the stamp if the sources changed meanwhile
     for name in (MARKER, STAMP, *NAMES[:2]):
         shutil.copy2(built / name, d / name)
     (d / "UnicyclePlant.fmu").write_bytes(corrupt_bytes())
+    assert not is_current(paper, "corrected", d)  # the real stamp's SHA-256 does not match
+    vouch_for(d)
     assert is_current(paper, "corrected", d)
     return d
 
@@ -250,12 +267,35 @@ def test_corrupt_fmu_exits_1_without_quiet(capsys, corrupt_dir, tmp_path):
     assert_no_results(out)
 
 
+def test_corrupt_fmu_under_a_current_stamp_is_rebuilt(capsys, built, paper, tmp_path):
+    """A corrupt FMU swapped into a folder whose stamp is current otherwise: stale by its SHA-256, so ``run``
+    rebuilds the folder and succeeds."""
+    d = tmp_path / "fmus"
+    shutil.copytree(built, d)
+    ensure_built(paper, "corrected", d)  # current for the sources as they are now
+    stamp = json.loads((d / STAMP).read_text())
+    assert set(stamp["fmus"]) == set(NAMES)
+    (d / "UnicyclePlant.fmu").write_bytes(corrupt_bytes())
+    assert not is_current(paper, "corrected", d)
+    out = tmp_path / "res"
+    code, _, err = main(capsys, "run", "--stop-time", 0.2, "--fmu-dir", d, "--out", out, "--quiet")
+    assert code == 0 and err == "", err  # --quiet: not even the build step
+    assert zipfile.ZipFile(d / "UnicyclePlant.fmu").testzip() is None
+    assert is_current(paper, "corrected", d)
+    assert json.loads((d / STAMP).read_text())["fmus"] == fmu_digests(d) == stamp["fmus"]  # the same build again
+
+
 def test_missing_fmu_is_rebuilt(capsys, corrupt_dir, tmp_path):
-    """A valid stamp but no UnicyclePlant.fmu: the folder is stale, ``run`` rebuilds it and succeeds."""
+    """A valid stamp but no UnicyclePlant.fmu: the folder is stale, ``run`` rebuilds it and succeeds; the build is
+    shown as its own step, before the simulation's progress bar."""
     (corrupt_dir / "UnicyclePlant.fmu").unlink()
     out = tmp_path / "res"
-    code, _, err = main(capsys, "run", "--stop-time", 2, "--fmu-dir", corrupt_dir, "--out", out, "--quiet")
+    code, _, err = main(capsys, "run", "--stop-time", 2, "--fmu-dir", corrupt_dir, "--out", out)
     assert code == 0, err
+    lines = visible_lines(err)
+    assert len(lines) == 1 and re.fullmatch(rf"building the FMUs into {re.escape(str(corrupt_dir))}/ \(missing or "
+                                            r"stale\) \.\.\. done in \d+\.\d s", lines[0]), err
+    assert err.index("building the FMUs") < err.index("co-simulation paper/corrected: ") < err.index("| t = ")
     assert zipfile.ZipFile(corrupt_dir / "UnicyclePlant.fmu").testzip() is None
     assert json.loads((out / "summary.json").read_text())["constraints"]["satisfied"] is True
 
@@ -344,8 +384,9 @@ def test_check_from_the_shell(built, tmp_path):
 # ----------------------------------------------------------------------------------------------- build
 def test_build_writes_three_fmus_and_stamp(capsys, paper, tmp_path):
     d = tmp_path / "out" / "fmus"
-    code, out, err = main(capsys, "build", "--out-dir", d, "--variant", "paper", "--quiet")
+    code, out, err = main(capsys, "build", "--out-dir", d, "--variant", "paper")
     assert code == 0, err
+    assert re.fullmatch(rf"building the FMUs into {re.escape(str(d))}/ \.\.\. done in \d+\.\d s\n", err), err
     assert sorted(p.name for p in d.iterdir()) == sorted([*NAMES, STAMP, MARKER])
     assert out.splitlines() == [str(d / n) for n in NAMES]
     for n in NAMES:
@@ -362,7 +403,7 @@ def test_build_writes_three_fmus_and_stamp(capsys, paper, tmp_path):
     # building again replaces the folder the tool wrote; a sibling of the user's is never touched
     (tmp_path / "out" / "mine.txt").write_text("mine")
     code, out2, err = main(capsys, "build", "--out-dir", d, "--quiet")
-    assert code == 0, err
+    assert code == 0 and err == "", err
     assert out2 == out
     assert is_current(paper, "corrected", d)
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == sorted([MARKER, "fmus", "mine.txt"])

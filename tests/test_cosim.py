@@ -5,6 +5,7 @@ master and once in-process, and every test reads those runs.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -21,7 +22,7 @@ from fmpy import read_model_description
 from fmpy.cross_check import validate_result
 from fmpy.cross_check.validate_vendor_repo import read_csv as cross_check_read_csv
 
-from fmu_src.fmi.package import STAMP, ensure_built, fmu_paths, is_current
+from fmu_src.fmi.package import STAMP, ensure_built, fmu_digests, fmu_paths, is_current
 from fmu_src.scenario import Scenario
 from orchestrator.api import run
 from orchestrator.cosim import FMUError, Slave, simulate
@@ -73,6 +74,14 @@ def fresh_copy(src: Path, dst: Path, scenario: Scenario, variant: str = VARIANT)
     shutil.copytree(src, dst)
     ensure_built(scenario, variant, dst)
     return dst
+
+
+def vouch_for(folder: Path) -> None:
+    """Make the build stamp in ``folder`` record the FMU files as they are now (a forged stamp: a real build never
+    records a corrupt or misplaced FMU), so that ``simulate`` loads them instead of rebuilding them."""
+    stamp = json.loads((folder / STAMP).read_text())
+    stamp["fmus"] = fmu_digests(folder)
+    (folder / STAMP).write_text(json.dumps(stamp))
 
 
 def start_value(fmu: Path, name: str) -> str:
@@ -293,6 +302,19 @@ def test_ensure_built_rebuilds_when_the_variant_changes(fmu_dir, paper, tmp_path
     assert is_current(paper, "paper", d) and not is_current(paper, VARIANT, d)
 
 
+def test_the_stamp_records_each_fmu_and_a_changed_one_is_stale(fmu_dir, paper, tmp_path):
+    """The stamp holds the SHA-256 of each FMU file; a corrupt or swapped FMU makes the folder stale and
+    ``ensure_built`` rebuilds it (the same content again)."""
+    d = fresh_copy(fmu_dir, tmp_path / "fmus", paper)
+    recorded = json.loads((d / STAMP).read_text())["fmus"]
+    assert recorded == {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in fmu_paths(d).values()}
+    for change in (_corrupt, lambda p: shutil.copyfile(d / "UnicycleReference.fmu", p)):
+        change(d / "UnicyclePlant.fmu")
+        assert not is_current(paper, VARIANT, d)
+        ensure_built(paper, VARIANT, d)
+        assert is_current(paper, VARIANT, d) and fmu_digests(d) == recorded
+
+
 def test_ensure_built_rebuilds_a_missing_fmu(fmu_dir, paper, tmp_path):
     d = fresh_copy(fmu_dir, tmp_path / "fmus", paper)
     (d / "UnicyclePlant.fmu").unlink()
@@ -313,18 +335,20 @@ def test_corrupt_fmu_raises_fmu_error(fmu_dir, paper, tmp_path, monkeypatch):
     monkeypatch.setattr(tempfile, "tempdir", str(scratch))
     d = fresh_copy(fmu_dir, tmp_path / "fmus", paper)
     _corrupt(d / "UnicyclePlant.fmu")
+    vouch_for(d)
     with pytest.raises(FMUError) as info:
         simulate(paper, VARIANT, 0.01, STEP, fmu_dir=d)
     msg = str(info.value)
     assert msg.startswith("plant: cannot read ") and "UnicyclePlant.fmu" in msg and "zip" in msg, msg
     assert "\n" not in msg
     assert (d / "UnicyclePlant.fmu").read_bytes() == random.Random(1234).randbytes(4096)  # not rebuilt
-    assert list(scratch.iterdir()) == []  # the extraction folder is removed
+    assert list(scratch.iterdir()) == []  # the extraction folder (default: in the temporary folder) is removed
 
 
 def test_corrupt_fmu_through_the_api(fmu_dir, paper, tmp_path):
     d = fresh_copy(fmu_dir, tmp_path / "fmus", paper)
     _corrupt(d / "UnicycleController.fmu")
+    vouch_for(d)
     with pytest.raises(FMUError, match=r"^controller: cannot read .*UnicycleController\.fmu"):
         run(paper, VARIANT, engine="fmpy", stop_time=0.01, fmu_dir=d)
 
@@ -340,6 +364,7 @@ def test_wrong_fmu_in_a_slot_names_the_missing_variables(fmu_dir, paper, tmp_pat
     """The reference FMU put where the plant is expected: no inputs v / outputs x, y, theta."""
     d = fresh_copy(fmu_dir, tmp_path / "fmus", paper)
     shutil.copyfile(d / "UnicycleReference.fmu", d / "UnicyclePlant.fmu")
+    vouch_for(d)
     with pytest.raises(FMUError, match=r"^plant: the FMU has no variable\(s\) v\b"):
         simulate(paper, VARIANT, 0.01, STEP, fmu_dir=d)
 

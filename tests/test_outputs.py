@@ -1,18 +1,25 @@
 """Output safety (fmu_src/outputs.py) and every command that writes: run --out, design --out, build --out-dir and
 the FMUs run --fmu-dir rebuilds.  Nothing a user wrote is ever replaced, refusals are exit 2 with one line before
-any design or simulation, and a folder the tool wrote is replaced only once its successor is complete."""
+any design or simulation, and a folder the tool wrote is replaced only once its successor is complete.  Also: the
+modes follow the umask, leftovers of killed runs go at the next start, an interrupted staging is discarded."""
 
 from __future__ import annotations
 
 import dataclasses
 import json
 import os
+import re
+import signal
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
+from fmu_src import design
 from fmu_src.fmi import package
-from fmu_src.outputs import MARKER, TOOL, OutputError, Staged, owns_file, owns_folder
+from fmu_src.outputs import (HOST, MARKER, TOOL, Interrupted, OutputError, Staged, Stop, owns_file, owns_folder,
+                             remove_stale, scratch)
 from fmu_src.scenario import Scenario
 from orchestrator import api, cli
 from orchestrator.cli import EXIT_OK, EXIT_USAGE
@@ -52,7 +59,7 @@ def nothing_runs(monkeypatch):
         raise AssertionError("work started before the output was checked")
 
     monkeypatch.setattr(api, "make_design", forbidden)
-    monkeypatch.setattr(cli, "make_design", forbidden)
+    monkeypatch.setattr(design, "design", forbidden)  # the CLI's design command imports it when it runs
     monkeypatch.setattr(package, "design", forbidden)
     monkeypatch.setattr(package, "build_fmu", forbidden)
 
@@ -314,7 +321,7 @@ def test_default_results_folder_stays_inside_results_for_any_scenario_name(tmp_p
     work.mkdir(parents=True)
     monkeypatch.chdir(work)
     evil = dataclasses.replace(Scenario.preset("paper"), name="../../escape")
-    monkeypatch.setattr(cli, "resolve_scenario", lambda _: evil)
+    monkeypatch.setattr(api, "resolve_scenario", lambda _: evil)  # the CLI imports it when a command runs
     for argv in (["run", *SHORT], ["design", "--quiet"]):
         code, err = main(capsys, *argv)
         assert code == EXIT_USAGE and "does not lie inside results/" in one_line(err), err
@@ -401,3 +408,150 @@ def test_run_never_rebuilds_into_a_stale_folder_holding_a_users_fmu(tmp_path, ca
     code, err = main(capsys, "run", "--stop-time", "0.2", "--quiet", "--fmu-dir", mine, "--out", out)
     assert code == EXIT_USAGE and f"FMU folder '{mine}' holds files unicycle-cosim did not write" in one_line(err)
     assert snapshot(tmp_path) == {"fmus/UnicycleController.fmu": b"my own controller"}
+
+
+# ----------------------------------------------------------------------------------------------- umask
+@pytest.mark.parametrize("umask", [0o022, 0o077])
+def test_every_folder_and_file_written_follows_the_umask(tmp_path, capsys, umask):
+    """design --out, build --out-dir (a real build), run with the FMUs and run --in-process, into folders created
+    on the way: folders 0777 and files 0666 less the umask (tempfile's 0700/0600 would fail with umask 022, fixed
+    modes with 077), and no staging or scratch folder left."""
+    old = os.umask(umask)
+    try:
+        assert main(capsys, "design", "--out", tmp_path / "d" / "design.json", "--quiet")[0] == EXIT_OK
+        assert main(capsys, "build", "--out-dir", tmp_path / "b" / "fmus", "--quiet")[0] == EXIT_OK
+        assert main(capsys, "run", "--stop-time", "0.2", "--quiet", "--fmu-dir", tmp_path / "b" / "fmus",
+                    "--out", tmp_path / "r" / "fmpy")[0] == EXIT_OK
+        assert main(capsys, "run", *SHORT, "--out", tmp_path / "r" / "in-process")[0] == EXIT_OK
+    finally:
+        os.umask(old)
+    written = sorted(tmp_path.rglob("*"))
+    assert {p.name for p in written} >= {"design.json", "UnicycleController.fmu", package.STAMP, "summary.json",
+                                         "results.csv", "fig1_trajectory.png", MARKER, "fmpy", "in-process"}
+    modes = {str(p.relative_to(tmp_path)): p.stat().st_mode & 0o777 for p in written}
+    expected = {str(p.relative_to(tmp_path)): (0o777 if p.is_dir() else 0o666) & ~umask for p in written}
+    assert modes == expected
+    assert not [p for p in written if ".partial-" in p.name or ".work-" in p.name]
+
+
+# ----------------------------------------------------------------------------------------------- killed runs
+def dead_pid() -> int:
+    """The PID of a process that has ended."""
+    proc = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True,
+                          check=True)
+    return int(proc.stdout)
+
+
+def leftovers_of(pid: int, host: str = HOST) -> dict[str, bool]:
+    """Names of a staging folder, a staging file and a scratch folder of process ``pid`` -> is a folder."""
+    return {f".r.partial-{pid}-{host}-0123abcd": True, f".d.json.partial-{pid}-{host}-89abcdef": False,
+            f".r.work-{pid}-{host}-00ff00ff": True}
+
+
+def make(folder: Path, entries: dict[str, bool]) -> None:
+    for name, is_dir in entries.items():
+        if is_dir:
+            (folder / name).mkdir()
+            (folder / name / "UnicyclePlant.fmu").write_bytes(b"half")
+        else:
+            (folder / name).write_text("{")
+
+
+def test_staging_and_scratch_names_carry_the_pid_and_host(tmp_path):
+    with Staged(tmp_path / "r", "results folder") as folder, scratch(tmp_path / "r") as work:
+        assert re.fullmatch(rf"\.r\.partial-{os.getpid()}-{re.escape(HOST)}-[0-9a-f]{{8}}", folder.name)
+        assert re.fullmatch(rf"\.r\.work-{os.getpid()}-{re.escape(HOST)}-[0-9a-f]{{8}}", work.name)
+        assert work.parent == tmp_path and work.is_dir()
+    with Staged(tmp_path / "d.json", "design file", file=True) as staged:
+        assert re.fullmatch(rf"\.d\.json\.partial-{os.getpid()}-{re.escape(HOST)}-[0-9a-f]{{8}}", staged.name)
+        staged.write_text("{}")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.json", "r"]
+
+
+@pytest.mark.parametrize("enter", ["staged-folder", "staged-file", "scratch", "remove_stale"])
+def test_leftovers_of_dead_processes_are_removed_at_the_next_start(tmp_path, enter):
+    gone = leftovers_of(dead_pid())
+    kept = {**leftovers_of(os.getpid()),                             # this process: alive
+            **leftovers_of(1),                                       # alive (init), maybe another user's
+            **leftovers_of(dead_pid(), host="elsewhere.example"),   # another machine's: its PID means nothing here
+            ".r.partial-abc123": True, "r.partial-1-x-0123abcd": True, ".r.partial-2-h-0123abc": False,
+            "notes.txt": False}
+    make(tmp_path, gone)
+    make(tmp_path, kept)
+    if enter == "remove_stale":
+        assert sorted(p.name for p in remove_stale(tmp_path)) == sorted(gone)
+    elif enter == "scratch":
+        with scratch(tmp_path / "other"):
+            pass
+    else:
+        with Staged(tmp_path / ("d.json" if enter == "staged-file" else "out"), "x", file=enter == "staged-file"):
+            pass
+    outputs = {"staged-folder": ["out"], "staged-file": ["d.json"]}.get(enter, [])
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([*kept, *outputs])
+
+
+def test_scratch_is_removed_after_a_failure_and_follows_the_umask(tmp_path):
+    with pytest.raises(RuntimeError):
+        with scratch(tmp_path / "r") as work:
+            (work / "plant").mkdir()
+            raise RuntimeError("failed")
+    assert list(tmp_path.iterdir()) == []
+    old = os.umask(0o027)
+    try:
+        with scratch(tmp_path / "r") as work:
+            assert work.stat().st_mode & 0o777 == 0o750
+    finally:
+        os.umask(old)
+
+
+def test_scratch_that_cannot_be_created_is_an_output_error(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    with pytest.raises(OutputError, match="no temporary folder can be created in"):
+        with scratch(blocker / "r"):
+            raise AssertionError("entered")
+
+
+# ----------------------------------------------------------------------------------------------- interruption
+def test_stop_raises_interrupted_once_requested():
+    stop = Stop()
+    stop.check("anywhere")  # not requested: nothing
+    stop.request(signal.SIGTERM)
+    stop.request(signal.SIGINT)  # the first request is kept
+    with pytest.raises(Interrupted) as info:
+        stop.check("at t = 1 s")
+    assert (info.value.where, info.value.signum, str(info.value)) == ("at t = 1 s", signal.SIGTERM,
+                                                                      "interrupted at t = 1 s")
+    assert not isinstance(info.value, Exception)  # no "except Exception" takes it for a failure
+
+
+def test_an_interrupted_staging_is_discarded_and_the_old_folder_kept(tmp_path):
+    target = tmp_path / "r"
+    with Staged(target, "results folder") as tmp:
+        (tmp / "old.txt").write_text("old")
+    old = snapshot(target)
+    stop = Stop()
+    with pytest.raises(Interrupted):
+        with Staged(target, "results folder") as tmp:
+            (tmp / "half.txt").write_text("half")
+            stop.request()
+            stop.check("while writing")
+    assert snapshot(target) == old
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]
+
+
+def test_build_stops_between_fmus_and_writes_nothing(tmp_path, monkeypatch):
+    """A stop requested while the first FMU builds: the build stops before the second one, the folder is not
+    written."""
+    stop = Stop()
+    built = []
+
+    def fake_build_fmu(script, out_dir, resources=None, start_values=None):
+        built.append(script)
+        stop.request(signal.SIGINT)
+        return Path(out_dir) / "x.fmu"
+
+    monkeypatch.setattr(package, "build_fmu", fake_build_fmu)
+    with pytest.raises(Interrupted, match="interrupted while building the FMUs"):
+        package.build_all(Scenario.preset("paper"), "corrected", tmp_path / "fmus", stop=stop)
+    assert len(built) == 1 and list(tmp_path.iterdir()) == []

@@ -2,13 +2,16 @@
 
 ``build_all`` designs all three controller variants (the controller FMU carries every design, its ``variant``
 parameter picks one, the requested variant being its start value), sets each FMU's parameter start values from
-the scenario and writes ``build-stamp.json`` beside the FMUs.  ``ensure_built`` rebuilds only when the stamp does
-not match the current sources, scenario, variant and ``allow_unverified``.
+the scenario and writes ``build-stamp.json`` beside the FMUs: the sources' digest, the scenario, the variant,
+``allow_unverified`` and the SHA-256 of each FMU file.  ``ensure_built`` rebuilds only when the stamp does not match
+the current sources, scenario, variant and ``allow_unverified``, or an FMU file is not the one built (missing,
+corrupt, swapped).
 
 Since the ``variant`` parameter can select any of the three designs, a variant whose LMI check fails refuses the
 build (``VerificationError``) whether or not it was requested, unless ``allow_unverified``; the design JSONs in the
 FMU record the verdict.  The folder is written through ``fmu_src.outputs.Staged``: built beside the target and
-swapped in complete; a folder holding files the tool did not write is refused, never overwritten.
+swapped in complete; a folder holding files the tool did not write is refused, never overwritten.  A ``Stop``
+request is honoured between the designs and between the FMUs (``Interrupted``; the staging folder is removed).
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ import warnings
 from pathlib import Path
 
 from fmu_src.design import VARIANTS, DesignError, design
-from fmu_src.outputs import Staged
+from fmu_src.outputs import Staged, Stop
 from fmu_src.scenario import Scenario
 
 from .build import build_fmu
@@ -45,9 +48,14 @@ def _source_digest() -> str:
     return h.hexdigest()
 
 
-def _stamp(scenario: Scenario, variant: str, allow_unverified: bool) -> dict:
+def fmu_digests(out_dir: str | Path) -> dict[str, str]:
+    """SHA-256 of each FMU file present in ``out_dir``, {file name: hex digest}."""
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in fmu_paths(out_dir).values() if p.is_file()}
+
+
+def _stamp(scenario: Scenario, variant: str, allow_unverified: bool, fmus: dict[str, str]) -> dict:
     return {"sources": _source_digest(), "scenario": scenario.to_dict(), "variant": variant,
-            "allow_unverified": allow_unverified}
+            "allow_unverified": allow_unverified, "fmus": fmus}
 
 
 def start_values(scenario: Scenario, variant: str) -> dict[str, dict]:
@@ -70,33 +78,38 @@ def _design_resource(d) -> bytes:
     return (json.dumps(data, indent=2) + "\n").encode()
 
 
-def build_all(scenario: Scenario, variant: str, out_dir: str | Path, progress=None,
-              allow_unverified: bool = False) -> list[Path]:
+def build_all(scenario: Scenario, variant: str, out_dir: str | Path, allow_unverified: bool = False,
+              stop: Stop | None = None) -> list[Path]:
     """Build the three FMUs into the folder ``out_dir``, replacing it as a whole; return their paths (reference,
     controller, plant).
 
-    Raises ``fmu_src.outputs.OutputError`` before any design if ``out_dir`` may not be written, and
+    Raises ``fmu_src.outputs.OutputError`` before any design if ``out_dir`` may not be written,
     ``VerificationError`` before any FMU is built if a variant's check fails (requested variant first) and not
-    ``allow_unverified``.
+    ``allow_unverified``, and ``fmu_src.outputs.Interrupted`` between two designs or two FMUs once ``stop`` is
+    requested (``out_dir`` is then left as it was).
     """
+    stop = stop or Stop()
     if variant not in VARIANTS:
         raise DesignError(f"unknown variant {variant!r}; expected one of {', '.join(VARIANTS)}")
     with Staged(out_dir, "FMU folder") as tmp:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            made = {v: design(scenario, v, allow_unverified) for v in sorted(VARIANTS, key=lambda v: v != variant)}
+            made = {}
+            for v in sorted(VARIANTS, key=lambda v: v != variant):
+                stop.check("while building the FMUs")
+                made[v] = design(scenario, v, allow_unverified)
         designs = {f"design-{v}.json": _design_resource(made[v]) for v in VARIANTS}
         starts = start_values(scenario, variant)
         scenario_json = json.dumps(scenario.to_dict(), indent=1, sort_keys=True).encode()
         names = []
-        for k, (name, script) in enumerate(MODELS.items()):
+        for name, script in MODELS.items():
+            stop.check("while building the FMUs")
             resources = {"scenario.json": scenario_json}
             if name == "UnicycleController":
                 resources.update(designs)
             names.append(build_fmu(script, tmp, resources=resources, start_values=starts[name]).name)
-            if progress is not None:
-                progress(k + 1, len(MODELS))
-        stamp = _stamp(scenario, variant, allow_unverified)
+        stop.check("while building the FMUs")
+        stamp = _stamp(scenario, variant, allow_unverified, fmu_digests(tmp))
         (tmp / STAMP).write_text(json.dumps(stamp, indent=1, sort_keys=True) + "\n")
     return [Path(out_dir) / n for n in names]
 
@@ -107,7 +120,7 @@ def fmu_paths(out_dir: str | Path) -> dict[str, Path]:
 
 def is_current(scenario: Scenario, variant: str, out_dir: str | Path, allow_unverified: bool = False) -> bool:
     """True when the FMUs in ``out_dir`` were built from the current sources for this scenario and variant, with
-    the same ``allow_unverified``."""
+    the same ``allow_unverified``, and are the files that build wrote (their SHA-256 in the stamp)."""
     out = Path(out_dir)
     stamp = out / STAMP
     if not stamp.is_file() or not all(p.is_file() for p in fmu_paths(out).values()):
@@ -116,12 +129,12 @@ def is_current(scenario: Scenario, variant: str, out_dir: str | Path, allow_unve
         recorded = json.loads(stamp.read_text())
     except json.JSONDecodeError:
         return False
-    return recorded == json.loads(json.dumps(_stamp(scenario, variant, allow_unverified)))
+    return recorded == json.loads(json.dumps(_stamp(scenario, variant, allow_unverified, fmu_digests(out))))
 
 
-def ensure_built(scenario: Scenario, variant: str, out_dir: str | Path, progress=None,
-                 allow_unverified: bool = False) -> dict[str, Path]:
+def ensure_built(scenario: Scenario, variant: str, out_dir: str | Path, allow_unverified: bool = False,
+                 stop: Stop | None = None) -> dict[str, Path]:
     """Build the FMUs (``build_all``) unless they are current; return {name: path}."""
     if not is_current(scenario, variant, out_dir, allow_unverified):
-        build_all(scenario, variant, out_dir, progress=progress, allow_unverified=allow_unverified)
+        build_all(scenario, variant, out_dir, allow_unverified=allow_unverified, stop=stop)
     return fmu_paths(out_dir)
