@@ -37,20 +37,26 @@ from fmu_src.outputs import TOOL, Stop, scratch
 from .results import COMMANDS, POSE, REFERENCE, to_array
 
 
-def _extraction_beside(beside) -> Path:
-    """Where the scratch folder goes: beside ``beside``, or in the system's temporary folder when ``beside`` is None
-    or its file URI holds a percent escape other than ``%20`` (a path with ``@``, ``%``, ``+``, ``#``, a non-ASCII
-    letter, ...): fmpy passes the resource location as a URI, and the FMUs' pythonfmu 0.7.0 layer crashes the
-    process at ``fmi2Instantiate`` when it is such a URI."""
-    if beside is not None:
-        beside = Path(beside).resolve()
-        if "%" not in beside.as_uri().replace("%20", ""):
-            return beside
-    return Path(tempfile.gettempdir()) / TOOL
-
-
 class FMUError(RuntimeError):
     """An FMU could not be loaded or returned an error; the message carries the FMU's own log."""
+
+
+def _extraction_beside(beside) -> Path:
+    """Where the scratch folder goes: beside ``beside``, else (None, or a path the FMUs cannot be loaded from) in
+    the system's temporary folder.
+
+    fmpy passes the FMU's resource location as a file URI, and the FMUs' pythonfmu 0.7.0 layer crashes the process
+    at ``fmi2Instantiate`` when that URI holds a percent escape other than ``%20`` (a path with ``@``, ``%``, ``+``,
+    ``#``, a non-ASCII letter, ...); ``FMUError`` if neither place is free of them.
+    """
+    candidates = [Path(beside).resolve()] if beside is not None else []
+    candidates.append(Path(tempfile.gettempdir()).resolve() / TOOL)
+    for path in candidates:
+        if "%" not in path.as_uri().replace("%20", ""):
+            return path
+    raise FMUError(f"no folder to extract the FMUs into ({', '.join(str(p.parent) for p in candidates)}): the "
+                   "FMUs' pythonfmu layer cannot load from a path with characters a URI escapes (@, %, +, #, "
+                   "non-ASCII letters, ...); set TMPDIR to a plain path")
 
 
 _CTYPES = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}

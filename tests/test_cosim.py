@@ -11,6 +11,8 @@ import math
 import os
 import random
 import shutil
+import subprocess
+import sys
 import tempfile
 import zipfile
 from pathlib import Path
@@ -351,6 +353,28 @@ def test_corrupt_fmu_through_the_api(fmu_dir, paper, tmp_path):
     vouch_for(d)
     with pytest.raises(FMUError, match=r"^controller: cannot read .*UnicycleController\.fmu"):
         run(paper, VARIANT, engine="fmpy", stop_time=0.01, fmu_dir=d)
+
+
+def test_the_fmus_are_never_extracted_where_they_cannot_load(fmu_dir, paper, tmp_path, monkeypatch):
+    """The FMUs' pythonfmu layer crashes the process when it loads an FMU from a path with characters a file URI
+    escapes (measured: @, %, +, non-ASCII): beside such a results folder the FMUs go to the temporary folder
+    instead (in a child process, so that a regression shows as a crash there), and if that one is such a path too,
+    simulate raises FMUError."""
+    odd = tmp_path / "results@host+\u00e4"
+    odd.mkdir()
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    code = ("import sys; from fmu_src.scenario import Scenario; from orchestrator.cosim import simulate; "
+            f"s, _ = simulate(Scenario.preset('paper'), {VARIANT!r}, 0.01, {STEP!r}, fmu_dir=sys.argv[1], "
+            "scratch_beside=sys.argv[2]); print(s.size)")
+    proc = subprocess.run([sys.executable, "-c", code, str(fmu_dir), str(odd / "res")], capture_output=True,
+                          text=True, timeout=300, env=dict(os.environ, TMPDIR=str(tmp)))
+    assert proc.returncode == 0 and proc.stdout.split() == ["11"], proc.stderr[-2000:]
+    assert list(odd.iterdir()) == [] and list(tmp.iterdir()) == []
+    monkeypatch.setattr(tempfile, "tempdir", str(odd))
+    with pytest.raises(FMUError, match=r"^no folder to extract the FMUs into \(.*results@host"):
+        simulate(paper, VARIANT, 0.01, STEP, fmu_dir=fmu_dir, scratch_beside=odd / "res")
+    assert list(odd.iterdir()) == []
 
 
 def test_missing_fmu_raises_fmu_error(tmp_path):
