@@ -210,10 +210,15 @@ class Staged:
     def __init__(self, target: str | Path, what: str, root: str | Path | None = None, file: bool = False,
                  force: bool = False):
         self.shown = Path(target)
-        self.target = self.shown.resolve()
         self.what, self.root, self.file, self.force = what, root, file, force
         self.path: Path | None = None
         self._created: list[Path] = []
+        try:
+            self.target = self.shown.resolve()
+        except RuntimeError:  # Python 3.11 and 3.12 report a loop of symbolic links so
+            raise self._refuse("lies in a loop of symbolic links") from None
+        except OSError as exc:
+            raise self._refuse(f"cannot be resolved ({(exc.strerror or str(exc)).lower()})") from None
 
     def _refuse(self, rule: str) -> OutputError:
         return OutputError(f"{self.what} '{self.shown}' {rule}; nothing was written")
@@ -253,7 +258,7 @@ class Staged:
     def __enter__(self) -> Path:
         self.check()
         parent = self.target.parent
-        self._created = [p for p in (parent, *parent.parents) if not p.exists()]
+        self._created = [p for p in (parent, *parent.parents) if not os.path.exists(p)]  # False on any error
         try:
             parent.mkdir(parents=True, exist_ok=True)
             remove_stale(parent)

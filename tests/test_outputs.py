@@ -196,6 +196,37 @@ def test_impossible_folders_are_refused_before_anything_is_written(tmp_path, cas
     assert snapshot(tmp_path) == {"blocker": b"a user's file\n"}
 
 
+LONG = "n" * 300  # longer than a file name may be (255 bytes)
+
+
+@pytest.mark.parametrize("case, rule", [
+    ("loop", "lies in a loop of symbolic links"),
+    ("under-a-loop", "lies in a loop of symbolic links"),
+    ("too-long", "cannot be created there (file name too long)"),
+    ("under-too-long", "cannot be created there (file name too long)"),
+])
+@pytest.mark.parametrize("file", [False, True])
+def test_unusable_names_are_refused(tmp_path, case, rule, file):
+    (tmp_path / "loop").symlink_to("loop")
+    target = {"loop": tmp_path / "loop", "under-a-loop": tmp_path / "loop" / "r", "too-long": tmp_path / LONG,
+              "under-too-long": tmp_path / LONG / "r"}[case]
+    with pytest.raises(OutputError, match=re.escape(rule)):
+        with Staged(target, "results folder", file=file):
+            raise AssertionError("entered")
+    assert [p.name for p in tmp_path.iterdir()] == ["loop"]
+
+
+@pytest.mark.parametrize("option, value", [("--out", LONG), ("--out", "loop/r"), ("--fmu-dir", LONG),
+                                           ("--fmu-dir", "loop")])
+def test_run_with_an_unusable_name_is_exit_2(tmp_path, capsys, monkeypatch, nothing_runs, option, value):
+    monkeypatch.chdir(tmp_path)
+    Path("loop").symlink_to("loop")
+    argv = ["run", "--stop-time", "0.2", "--quiet", "--out", "r", "--fmu-dir", "fmus", option, value]
+    code, err = main(capsys, *argv)
+    assert code == EXIT_USAGE and ("loop of symbolic links" in err or "file name too long" in one_line(err)), err
+    assert [p.name for p in tmp_path.iterdir()] == ["loop"]
+
+
 @pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
 def test_a_read_only_folder_is_refused(tmp_path):
     ro = tmp_path / "ro"

@@ -122,14 +122,13 @@ def is_current(scenario: Scenario, variant: str, out_dir: str | Path, allow_unve
     """True when the FMUs in ``out_dir`` were built from the current sources for this scenario and variant, with
     the same ``allow_unverified``, and are the files that build wrote (their SHA-256 in the stamp)."""
     out = Path(out_dir)
-    stamp = out / STAMP
-    if not stamp.is_file() or not all(p.is_file() for p in fmu_paths(out).values()):
-        return False
     try:
-        recorded = json.loads(stamp.read_text())
-    except json.JSONDecodeError:
+        recorded = json.loads((out / STAMP).read_text())
+        digests = fmu_digests(out)
+    except (OSError, ValueError):  # no stamp, a folder that cannot be read, a stamp that is not JSON
         return False
-    return recorded == json.loads(json.dumps(_stamp(scenario, variant, allow_unverified, fmu_digests(out))))
+    return (len(digests) == len(MODELS)
+            and recorded == json.loads(json.dumps(_stamp(scenario, variant, allow_unverified, digests))))
 
 
 def ensure_built(scenario: Scenario, variant: str, out_dir: str | Path, allow_unverified: bool = False,
