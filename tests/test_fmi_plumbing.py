@@ -795,3 +795,32 @@ def test_a_good_state_recovers_an_instance_whose_step_overflowed(dummy_fmu_dir):
     assert np.array_equal(a.run(5, 1.0, 0.0), twin.run(5, 1.0, 0.0))
     a.free()
     twin.free()
+
+
+@pytest.mark.parametrize("folder", ["at@sign", "per%cent+plus", "sp ace", "n\u00e4me"])
+def test_an_fmu_in_a_folder_whose_uri_needs_escapes_runs(dummy_fmu_dir, tmp_path, folder):
+    """fmpy encodes '@', '%', '+' and non-ASCII letters in fmuResourceLocation; pythonfmu 0.7.0 decodes only %20
+    and crashed on such a folder.  The shim decodes the URI itself (in a child process: a crash is seen)."""
+    import shutil
+
+    target = tmp_path / folder / "fmu"
+    shutil.copytree(dummy_fmu_dir, target)
+    code = ("import sys; sys.path.insert(0, sys.argv[2]); from pathlib import Path; "
+            "from test_fmi_plumbing import Instance; print(Instance(Path(sys.argv[1])).init(u=1.0).run(5)[-1, 0])")
+    proc = subprocess.run([sys.executable, "-c", code, str(target), str(TESTS)], capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert float(proc.stdout.split()[-1]) == fmpy_trajectory(dummy_fmu_dir, 5)[-1, 0]
+
+
+def test_a_resource_location_that_is_not_a_folder_is_refused(dummy_fmu_dir):
+    md = read_model_description(str(dummy_fmu_dir))
+    lib = ctypes.CDLL(str(dummy_fmu_dir / "binaries" / "linux64" / "DummyModel.so"))
+    lib.fmi2Instantiate.restype = ctypes.c_void_p
+    messages = []
+    cb = fmi2_callbacks(lambda env, name, status, cat, msg: messages.append(msg.decode()))
+    for uri in (b"file:///nonexistent/resources", b"http://example.org/r", b"file:///tmp/%zz", b"file:///a%00b"):
+        assert lib.fmi2Instantiate(b"x", 1, md.guid.encode(), uri, ctypes.byref(cb), 0, 0) is None, uri
+    assert messages == ["fmuResourceLocation does not name an existing folder (the FMU's resources)",
+                        "fmuResourceLocation must be a file URI (file:///...)",
+                        "fmuResourceLocation has an invalid %-escape", "fmuResourceLocation has an invalid %-escape"]

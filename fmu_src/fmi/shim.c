@@ -24,6 +24,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 
 #include "shim_config.h"
 
@@ -389,6 +390,61 @@ static int bad_strings(shim_env *env, const fmi2ValueReference vr[], size_t nvr,
     return 0;
 }
 
+static int hex_digit(char c) {
+    if (c >= '0' && c <= '9') return c - '0';
+    if (c >= 'a' && c <= 'f') return c - 'a' + 10;
+    if (c >= 'A' && c <= 'F') return c - 'A' + 10;
+    return -1;
+}
+
+/* fmuResourceLocation as pythonfmu 0.7.0 can read it.  pythonfmu strips "file://" and decodes only "%20", so a
+   URI with other escapes (a host that encodes '@', '%', '+' or non-ASCII letters, as fmpy does) would name a
+   folder that does not exist, and pythonfmu crashes on it.  Decode the URI here, check that the folder exists,
+   and hand pythonfmu "file://" + the path with spaces as "%20".  Returns NULL (and why) if that is impossible. */
+static const char *resource_uri(const char *location, char *out, size_t size, const char **why) {
+    char path[4096];
+    size_t n = 0, used;
+    const char *p = location;
+    struct stat st;
+    if (strncmp(p, "file://localhost/", 17) == 0) p += 16;
+    else if (strncmp(p, "file:///", 8) == 0) p += 7;
+    else if (strncmp(p, "file:/", 6) == 0 && p[6] != '/') p += 5;
+    else { *why = "fmuResourceLocation must be a file URI (file:///...)"; return NULL; }
+    for (; *p; p++) {
+        char c = *p;
+        if (c == '%') {
+            int hi = hex_digit(p[1]), lo = hi < 0 ? -1 : hex_digit(p[2]);
+            if (lo < 0 || (hi == 0 && lo == 0)) {
+                *why = "fmuResourceLocation has an invalid %-escape";
+                return NULL;
+            }
+            c = (char)(hi * 16 + lo);
+            p += 2;
+        }
+        if (n + 1 >= sizeof path) { *why = "fmuResourceLocation is too long"; return NULL; }
+        path[n++] = c;
+    }
+    path[n] = '\0';
+    if (strstr(path, "%20") != NULL) {
+        *why = "the FMU's folder name contains \"%20\", which pythonfmu would read as a space: move it elsewhere";
+        return NULL;
+    }
+    if (stat(path, &st) != 0 || !S_ISDIR(st.st_mode)) {
+        *why = "fmuResourceLocation does not name an existing folder (the FMU's resources)";
+        return NULL;
+    }
+    used = (size_t)snprintf(out, size, "file://");
+    for (p = path; *p; p++) {
+        const char *piece = *p == ' ' ? "%20" : NULL;
+        size_t len = piece ? 3 : 1;
+        if (used + len >= size) { *why = "fmuResourceLocation is too long"; return NULL; }
+        if (piece) memcpy(out + used, piece, 3); else out[used] = *p;
+        used += len;
+    }
+    out[used] = '\0';
+    return out;
+}
+
 /* ------------------------------------------------------------------ exported API */
 EXPORT const char *fmi2GetTypesPlatform(void) { return "default"; }
 EXPORT const char *fmi2GetVersion(void) { return "2.0"; }
@@ -396,6 +452,7 @@ EXPORT const char *fmi2GetVersion(void) { return "2.0"; }
 EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resources,
                                      const fmi2CallbackFunctions *cb, fmi2Boolean visible, fmi2Boolean logging) {
     const char *why = NULL;
+    char location[8192];
     fmi2Component c;
     shim_env *env;
     if (!cb || !cb->logger) return NULL; /* a logger is mandatory in FMI 2.0 */
@@ -406,6 +463,7 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
     else if (!guid || strcmp(guid, SHIM_GUID) != 0) why = "GUID does not match modelDescription.xml (" SHIM_GUID ")";
     else if (!resources || !resources[0]) why = "fmuResourceLocation is required";
     else if (!valid_utf8((const unsigned char *)resources)) why = "fmuResourceLocation must be valid UTF-8";
+    else if (!resource_uri(resources, location, sizeof location, &why)) {}
     else if (load_inner() != 0) why = load_error;
     if (why) {
         cb->logger(cb->componentEnvironment, name ? name : "", fmi2Error, "logStatusError", "%s", why);
@@ -420,7 +478,7 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
     env->debug = logging != 0;
     snprintf(env->name, sizeof env->name, "%s", name);
     pthread_mutex_lock(&instantiate_lock);
-    c = inner.fmi2Instantiate(name, type, guid, resources, &env->mine, visible, 1);
+    c = inner.fmi2Instantiate(name, type, guid, location, &env->mine, visible, 1);
     /* pythonfmu keeps a global shared_ptr to its interpreter state that is
        released twice at process exit (static destructor and the
        finalizePythonInterpreter fini function): a use-after-free that
