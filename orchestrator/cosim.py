@@ -12,9 +12,9 @@ The controller is evaluated at every point t_0..t_N (like the in-process loop), 
 stepped N times.  Values go through preallocated ctypes arrays: nothing is looked up or parsed per step.
 
 The FMUs are extracted into a ``fmu_src.outputs.scratch`` folder (hidden, named after this process, removed after
-the run, or at the next start if the run was killed), beside the results where the caller says so.  A ``Stop`` request is honoured between two FMU loads and
-before each step, never during an FMU call: the FMUs are then terminated and freed, the folder removed, and
-``Interrupted`` raised.
+the run, or at the next start if the run was killed), beside the results where the caller says so.  A ``Stop``
+request is honoured between two FMU loads and before each step, never during an FMU call: the FMUs are then
+terminated and freed, the folder removed, and ``Interrupted`` raised.
 """
 
 from __future__ import annotations
@@ -39,24 +39,6 @@ from .results import COMMANDS, POSE, REFERENCE, to_array
 
 class FMUError(RuntimeError):
     """An FMU could not be loaded or returned an error; the message carries the FMU's own log."""
-
-
-def _extraction_beside(beside) -> Path:
-    """Where the scratch folder goes: beside ``beside``, else (None, or a path the FMUs cannot be loaded from) in
-    the system's temporary folder.
-
-    fmpy passes the FMU's resource location as a file URI, and the FMUs' pythonfmu 0.7.0 layer crashes the process
-    at ``fmi2Instantiate`` when that URI holds a percent escape other than ``%20`` (a path with ``@``, ``%``, ``+``,
-    ``#``, a non-ASCII letter, ...); ``FMUError`` if neither place is free of them.
-    """
-    candidates = [Path(beside).resolve()] if beside is not None else []
-    candidates.append(Path(tempfile.gettempdir()).resolve() / TOOL)
-    for path in candidates:
-        if "%" not in path.as_uri().replace("%20", ""):
-            return path
-    raise FMUError(f"no folder to extract the FMUs into ({', '.join(str(p.parent) for p in candidates)}): the "
-                   "FMUs' pythonfmu layer cannot load from a path with characters a URI escapes (@, %, +, #, "
-                   "non-ASCII letters, ...); set TMPDIR to a plain path")
 
 
 _CTYPES = {"Real": fmi2Real, "Integer": fmi2Integer, "Boolean": fmi2Boolean}
@@ -191,8 +173,7 @@ def simulate(scenario, variant: str, stop_time: float, step: float, master: str 
     stop : fmu_src.outputs.Stop, optional
         Checked during the build, between FMU loads and before every step (``Interrupted``).
     scratch_beside : str or Path, optional
-        The FMUs are extracted into a hidden folder beside this path (default, and for a path the FMUs cannot be
-        loaded from: in the system's temporary folder; see ``_extraction_beside``).
+        The FMUs are extracted into a hidden folder beside this path (default: in the system's temporary folder).
     """
     stop = stop or Stop()
     if master not in ("gauss-seidel", "jacobi"):
@@ -202,7 +183,7 @@ def simulate(scenario, variant: str, stop_time: float, step: float, master: str 
     n = int(round(stop_time / step))
     every = max(1, n // 1000)
     rows = []
-    with scratch(_extraction_beside(scratch_beside)) as workdir:
+    with scratch(scratch_beside or Path(tempfile.gettempdir()) / TOOL) as workdir:
         slaves = []
         try:
             for name, instance in (("UnicycleReference", "reference"), ("UnicycleController", "controller"),

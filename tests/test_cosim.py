@@ -355,11 +355,11 @@ def test_corrupt_fmu_through_the_api(fmu_dir, paper, tmp_path):
         run(paper, VARIANT, engine="fmpy", stop_time=0.01, fmu_dir=d)
 
 
-def test_the_fmus_are_never_extracted_where_they_cannot_load(fmu_dir, paper, tmp_path, monkeypatch):
-    """The FMUs' pythonfmu layer crashes the process when it loads an FMU from a path with characters a file URI
-    escapes (measured: @, %, +, non-ASCII): beside such a results folder the FMUs go to the temporary folder
-    instead (in a child process, so that a regression shows as a crash there), and if that one is such a path too,
-    simulate raises FMUError."""
+def test_the_fmus_load_from_a_scratch_folder_beside_results_with_any_name(fmu_dir, tmp_path):
+    """The FMUs load from a scratch folder beside results whose path holds @, + or a non-ASCII letter (fmpy
+    escapes them in the resource URI, which pythonfmu 0.7.0 alone does not decode: the shim does; a child process,
+    so that a regression shows as a crash there), and nothing is left there or in the temporary folder (the signal
+    tests see the folder appear beside the results)."""
     odd = tmp_path / "results@host+\u00e4"
     odd.mkdir()
     tmp = tmp_path / "tmp"
@@ -371,10 +371,6 @@ def test_the_fmus_are_never_extracted_where_they_cannot_load(fmu_dir, paper, tmp
                           text=True, timeout=300, env=dict(os.environ, TMPDIR=str(tmp)))
     assert proc.returncode == 0 and proc.stdout.split() == ["11"], proc.stderr[-2000:]
     assert list(odd.iterdir()) == [] and list(tmp.iterdir()) == []
-    monkeypatch.setattr(tempfile, "tempdir", str(odd))
-    with pytest.raises(FMUError, match=r"^no folder to extract the FMUs into \(.*results@host"):
-        simulate(paper, VARIANT, 0.01, STEP, fmu_dir=fmu_dir, scratch_beside=odd / "res")
-    assert list(odd.iterdir()) == []
 
 
 def test_missing_fmu_raises_fmu_error(tmp_path):
