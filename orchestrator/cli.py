@@ -14,7 +14,7 @@ Exit status of ``design``, ``build`` and ``run``:
    temporary and staging folders removed, the previous outputs left as they were, and one line says where
    ("interrupted at t = 1.234 s of 40 s (SIGINT)").
 
-``check`` exits with the number of problems found.  Errors are one line on stderr.  Progress goes to stderr (none
+``check`` exits with the number of FMUs with problems.  Errors are one line on stderr.  Progress goes to stderr (none
 with ``--quiet``): the FMU build as one step ("building the FMUs into D/ ... done in 7.9 s"), then a bar with the
 simulated time, its rate (simulated seconds per wall-clock second) and the time left.
 
@@ -145,8 +145,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--fmu-dir", default="build/fmus", help="FMUs to use (built if missing or stale)")
     p.add_argument("--allow-violations", action="store_true", help="exit 0 even if a constraint is violated")
 
-    p = sub.add_parser("check", help="FMI compliance checks on FMUs; exit status = number of problems")
-    p.add_argument("fmus", nargs="+", help="FMU files")
+    p = sub.add_parser("check", help="FMI compliance checks on FMUs; exit status = number of FMUs with problems")
+    p.add_argument("fmus", nargs="+", help="FMU files or extracted FMU folders")
     return ap
 
 
@@ -226,11 +226,9 @@ def _design(args, stop: Stop) -> int:
     if not args.quiet:
         for w in caught:
             print(f"warning: {w.message}", file=sys.stderr)
-        ism, lm = d.ismc, d.lmi
-        print(f"variant {d.variant}: vbar_d {d.reference_bounds['v_d_max']:.4f}, wbar_d "
-              f"{d.reference_bounds['omega_d_max']:.4f}, F_max {ism['F_max']:.4f}, A_max {ism['A_max']:.4f}, "
-              f"Lemma 1 {'holds' if ism['lemma1_holds'] else 'fails'}; LMI {lm['solver']} {lm['status']} "
-              f"check {'passed' if lm['check']['passed'] else 'FAILED'}, beta {lm['beta']:.4g}")
+        from .summary import design_text
+
+        print(design_text(d))
         print(out)
     return EXIT_OK
 
