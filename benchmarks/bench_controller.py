@@ -22,29 +22,19 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
 import time
 import warnings
 
 import numpy as np
 
+from machine import machine  # benchmarks/machine.py, beside this script
+
 from fmu_src.design import VARIANTS, design
 from fmu_src.law import FEEDBACK, ControlLaw, LawInputError
 from fmu_src.scenario import Scenario
 from orchestrator.api import run
 from plant_model import UnicyclePlant
-
-
-def machine() -> dict:
-    """The CPU model (first ``model name`` of /proc/cpuinfo), the number of cores and the load average now."""
-    cpu = None
-    try:
-        with open("/proc/cpuinfo") as fh:
-            cpu = next((line.split(":", 1)[1].strip() for line in fh if line.startswith("model name")), None)
-    except OSError:
-        pass
-    return {"cpu": cpu, "cores": os.cpu_count(), "load_average_1_5_15": [round(x, 2) for x in os.getloadavg()]}
 
 
 def design_times(scenario, repeat: int) -> dict:

@@ -20,12 +20,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
 import tempfile
 import time
 import warnings
 from pathlib import Path
+
+from machine import machine  # benchmarks/machine.py, beside this script
 
 from fmu_src.fmi.package import build_all
 from fmu_src.scenario import Scenario
@@ -34,17 +35,6 @@ from orchestrator.api import run
 VARIANT = "corrected"
 TARGET_RATIO = 1.5
 TARGET_COSIM_S = 4.0
-
-
-def machine() -> dict:
-    """The CPU model (first ``model name`` of /proc/cpuinfo), the number of cores and the load average now."""
-    cpu = None
-    try:
-        with open("/proc/cpuinfo") as fh:
-            cpu = next((line.split(":", 1)[1].strip() for line in fh if line.startswith("model name")), None)
-    except OSError:
-        pass
-    return {"cpu": cpu, "cores": os.cpu_count(), "load_average_1_5_15": [round(x, 2) for x in os.getloadavg()]}
 
 
 CONFIGS = {"in_process": ("in-process", "gauss-seidel"), "cosim_gauss_seidel": ("fmpy", "gauss-seidel"),
@@ -110,7 +100,7 @@ def main() -> None:
         }
         configs, rounds = timed_rounds(sc, fmu_dir, args.repeat)
         report.update(configs)
-    gs, jc, ip = report["cosim_gauss_seidel"], report["cosim_jacobi"], report["in_process"]
+    gs, ip = report["cosim_gauss_seidel"], report["in_process"]
     ratio = gs["wall_s_min"] / ip["wall_s_min"]
     # ratios round by round (the runs of one round are next to each other in time), and from the minima
     report["ratios"] = {

@@ -1,6 +1,7 @@
 """Shared fixtures: the dummy FMU (built once per session) and the C FMI host."""
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
@@ -142,3 +143,23 @@ def tamper_state(blob: bytes, change) -> bytes:
     payload = json.loads(blob[STATE_HEADER:])
     change(payload)
     return frame_state(json.dumps(payload).encode())
+
+
+def scenario_toml(data: dict) -> str:
+    """A minimal TOML writer for the scenario layout (tables one level deep, inline tables below)."""
+    def val(v):
+        if isinstance(v, str):
+            return json.dumps(v)
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, (int, float)):
+            return repr(v)
+        if isinstance(v, list):
+            return "[" + ", ".join(val(x) for x in v) + "]"
+        return "{ " + ", ".join(f"{k} = {val(x)}" for k, x in v.items()) + " }"
+
+    lines = [f"{k} = {val(v)}" for k, v in data.items() if not isinstance(v, dict)]
+    for section, table in data.items():
+        if isinstance(table, dict):
+            lines += [f"\n[{section}]"] + [f"{k} = {val(v)}" for k, v in table.items()]
+    return "\n".join(lines) + "\n"

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import scenario_toml
 
 from fmu_src import lmi
 from fmu_src.fmi import package
@@ -26,26 +27,6 @@ RUN_FILES = {"summary.json", "results.csv", "design.json", "fig1_trajectory.png"
              "error_norm.png"}
 
 
-def _toml(data: dict) -> str:
-    """A minimal TOML writer for the scenario layout."""
-    def val(v):
-        if isinstance(v, str):
-            return json.dumps(v)
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, (int, float)):
-            return repr(v)
-        if isinstance(v, list):
-            return "[" + ", ".join(val(x) for x in v) + "]"
-        return "{ " + ", ".join(f"{k} = {val(x)}" for k, x in v.items()) + " }"
-
-    lines = [f"{k} = {val(v)}" for k, v in data.items() if not isinstance(v, dict)]
-    for section, table in data.items():
-        if isinstance(table, dict):
-            lines += [f"\n[{section}]"] + [f"{k} = {val(v)}" for k, v in table.items()]
-    return "\n".join(lines) + "\n"
-
-
 def _scenario_file(tmp_path: Path, name: str, **changes) -> Path:
     data = Scenario.preset("paper").to_dict()
     for key, value in changes.items():
@@ -54,7 +35,7 @@ def _scenario_file(tmp_path: Path, name: str, **changes) -> Path:
         else:
             data[key] = value
     path = tmp_path / f"{name}.toml"
-    path.write_text(_toml(data))
+    path.write_text(scenario_toml(data))
     return path
 
 

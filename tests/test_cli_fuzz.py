@@ -65,6 +65,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from conftest import scenario_toml
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
@@ -80,26 +81,6 @@ FUZZ = dict(derandomize=True, database=None, deadline=None)
 _PAPER = Scenario.preset("paper").to_dict()
 
 
-def _toml(data: dict) -> str:
-    """A minimal TOML writer for the scenario layout (tables one level deep, inline tables below)."""
-    def val(v):
-        if isinstance(v, str):
-            return json.dumps(v)
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, (int, float)):
-            return repr(v)
-        if isinstance(v, list):
-            return "[" + ", ".join(val(x) for x in v) + "]"
-        return "{ " + ", ".join(f"{k} = {val(x)}" for k, x in v.items()) + " }"
-
-    lines = [f"{k} = {val(v)}" for k, v in data.items() if not isinstance(v, dict)]
-    for section, table in data.items():
-        if isinstance(table, dict):
-            lines += [f"\n[{section}]"] + [f"{k} = {val(v)}" for k, v in table.items()]
-    return "\n".join(lines) + "\n"
-
-
 def _scenario(**changes) -> str:
     data = json.loads(json.dumps(_PAPER))
     for key, value in changes.items():
@@ -107,7 +88,7 @@ def _scenario(**changes) -> str:
             data[key].update(value)
         else:
             data[key] = value
-    return _toml(data)
+    return scenario_toml(data)
 
 
 GOOD_NAME = "fuzz-good"

@@ -227,11 +227,21 @@ def test_run_with_an_unusable_name_is_exit_2(tmp_path, capsys, monkeypatch, noth
     assert [p.name for p in tmp_path.iterdir()] == ["loop"]
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
-def test_a_read_only_folder_is_refused(tmp_path):
+def test_a_read_only_folder_is_refused(tmp_path, monkeypatch):
+    """A folder the user may not write into.  Root writes into a 0555 folder, so where the tests run as root
+    (CI here) the operating system's refusal is made by the one call that creates the staging folder."""
     ro = tmp_path / "ro"
     ro.mkdir()
     ro.chmod(0o555)
+    if os.geteuid() == 0:
+        real_mkdir = os.mkdir
+
+        def mkdir(path, mode=0o777, *args, **kwargs):
+            if Path(path).parent == ro:
+                raise PermissionError(13, "Permission denied", str(path))
+            return real_mkdir(path, mode, *args, **kwargs)
+
+        monkeypatch.setattr(os, "mkdir", mkdir)
     try:
         with pytest.raises(OutputError, match="cannot be created there"):
             with Staged(ro / "r", "results folder"):
