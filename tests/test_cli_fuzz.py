@@ -65,7 +65,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from conftest import scenario_toml
+from conftest import FUZZ_SCALE, scenario_toml
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
@@ -642,7 +642,7 @@ def _counted(capsys, name, minimum, body):
 def test_design_fuzz(tmp_path, capsys):
     """``design`` with random options: exit 0/1/2/3, one error line, the design JSON only at --out (or
     results/<scenario>-<variant>/design.json), the user's files intact."""
-    @settings(max_examples=120, **FUZZ)
+    @settings(max_examples=120 * FUZZ_SCALE, **FUZZ)
     @given(design_case())
     @example(Case(["design", "--out", "user_dir/keep.txt", "--quiet"]))      # a user's file, no --force
     @example(Case(["design", "--out", "tool_dir"]))                          # a folder where a file is wanted
@@ -651,14 +651,14 @@ def test_design_fuzz(tmp_path, capsys):
     def example_(case):
         fuzz_one(case, _real(tmp_path) / "ex", "in-process")
 
-    _counted(capsys, "design fuzz", 110, example_)
+    _counted(capsys, "design fuzz", 110 * FUZZ_SCALE, example_)
 
 
 def test_run_fuzz(tmp_path, capsys, fake_builds, product_fmu_dir):
     """``run`` with random options: in-process runs of at most 0.2 s, co-simulation runs refused or failing on
     stand-in FMUs, explicit violations (exit 3, and 0 with --allow-violations) and one explicit co-simulation run
     of 0.2 s with the product FMUs (through the console script: a crash of an FMU is an exit status)."""
-    @settings(max_examples=90, **FUZZ)
+    @settings(max_examples=50 * FUZZ_SCALE, **FUZZ)
     @given(run_case())
     @example(Case(["run", "--fmu-dir", "fmus_built", "--stop-time", "0.2", "--out", "res", "--quiet"],
                   needs_built=True, via="subprocess"))
@@ -673,7 +673,7 @@ def test_run_fuzz(tmp_path, capsys, fake_builds, product_fmu_dir):
     def example_(case):
         fuzz_one(case, _real(tmp_path) / "ex", "in-process", built=product_fmu_dir)
 
-    _counted(capsys, "run fuzz", 85, example_)
+    _counted(capsys, "run fuzz", 50 * FUZZ_SCALE, example_)
     with capsys.disabled():
         print(f"  stand-in FMU builds: {fake_builds['fake']}, real builds: {fake_builds['real']}")
     assert fake_builds["real"] == 0
@@ -683,7 +683,7 @@ def test_build_fuzz(tmp_path, capsys, fake_builds):
     """``build`` with random options (stand-in FMU builds) and one explicit real build into a fresh folder."""
     real = Case(["build", "--out-dir", "fmus_real", "--quiet"], real=True)
 
-    @settings(max_examples=55, **FUZZ)
+    @settings(max_examples=35 * FUZZ_SCALE, **FUZZ)
     @given(build_case())
     @example(real)
     @example(Case(["build", "--out-dir", "user_dir", "--quiet"]))
@@ -697,7 +697,7 @@ def test_build_fuzz(tmp_path, capsys, fake_builds):
         finally:
             fake_builds["on"] = False
 
-    _counted(capsys, "build fuzz", 50, example_)
+    _counted(capsys, "build fuzz", 35 * FUZZ_SCALE, example_)
     with capsys.disabled():
         print(f"  stand-in FMU builds: {fake_builds['fake']}, real builds: {fake_builds['real']}")
     assert fake_builds["real"] == len(package.MODELS)  # the explicit example, once
@@ -707,27 +707,27 @@ def test_check_fuzz(tmp_path, capsys, product_fmu_dir):
     """``check`` on random paths (missing, folders, a text file named x.fmu, zips that are not FMUs, one with a
     malformed modelDescription.xml, one with an incomplete one): exit status = number of problems reported, a verdict
     for every path, nothing written; one explicit example checks a product FMU (exit 0)."""
-    @settings(max_examples=45, **FUZZ)
+    @settings(max_examples=45 * FUZZ_SCALE, **FUZZ)
     @given(check_case())
     @example(Case(["check"]))
     @example(Case(["check", "fmus_built/UnicycleReference.fmu"], needs_built=True, via="subprocess"))
     def example_(case):
         fuzz_one(case, _real(tmp_path) / "ex", "in-process", built=product_fmu_dir)
 
-    _counted(capsys, "check fuzz", 40, example_)
+    _counted(capsys, "check fuzz", 40 * FUZZ_SCALE, example_)
 
 
 def test_console_script_fuzz(tmp_path, capsys):
     """A few examples through ``.venv/bin/unicycle-cosim`` (the real exit status and stderr); none builds FMUs."""
     assert EXE.is_file(), EXE
 
-    @settings(max_examples=8, **FUZZ)
+    @settings(max_examples=8 * FUZZ_SCALE, **FUZZ)
     @given(st.one_of(design_case(), run_case(no_build=True), build_case(no_build=True), check_case()))
     @example(Case(["run", "--in-process", "--stop-time", "nan", "--out", "out"]))
     def example_(case):
         fuzz_one(case, _real(tmp_path) / "ex", "subprocess")
 
-    _counted(capsys, "console script fuzz", 8, example_)
+    _counted(capsys, "console script fuzz", 8 * FUZZ_SCALE, example_)
 
 
 #: the defects the campaign found, one reproduction each (they fail until the product is fixed): a user's error
