@@ -48,7 +48,11 @@ _MAX_SEED = 2 ** 63 - 1
 
 
 class ScenarioError(ValueError):
-    """An invalid scenario value; the message names the field and the rule it breaks."""
+    """An invalid scenario value; the message names the field and the rule it breaks, on one line (control
+    characters that a key or a value brought into it are shown escaped)."""
+
+    def __init__(self, message: str):
+        super().__init__("".join(c if c.isprintable() else repr(c)[1:-1] for c in str(message)))
 
 
 class _Short(reprlib.Repr):
@@ -139,7 +143,7 @@ def _perturbation(field: str, table, d_max: float, stop_time: float) -> Perturba
     it must be finite on [0, stop_time], so that the plant can evaluate it at every step."""
     if isinstance(table, dict):
         for key, value in table.items():
-            path = f"{field}.{_show(key) if not isinstance(key, str) else key}"
+            path = f"{field}.{key}" if isinstance(key, str) and key.isidentifier() else f"{field}[{_show(key)}]"
             if not isinstance(key, str):
                 raise ScenarioError(f"{path}: keys must be strings")
             if key == "kind":

@@ -759,3 +759,16 @@ def test_fuzz_random_bytes(fuzz_file, data):
         raw = _PRESET_BYTES[:i] + data.draw(st.binary(min_size=1, max_size=6)) + _PRESET_BYTES[i:]
     fuzz_file.write_bytes(raw)
     _check_outcome(lambda: Scenario.from_toml(fuzz_file), fuzz_file)
+
+
+@pytest.mark.parametrize("key", ["\n", "a\nb", "\x1b[31m", "tab\there"])
+def test_a_key_with_control_characters_gives_a_one_line_error(key):
+    """Found by the fuzz at UNICYCLE_FUZZ_SCALE=4: a key "\\n" in a perturbation table put a line break into the
+    message.  The key is shown escaped and the message stays on one line."""
+    data = Scenario.preset("paper").to_dict()
+    data["perturbations"]["d1"][key] = True
+    with pytest.raises(ScenarioError) as info:
+        Scenario.from_dict(data)
+    message = str(info.value)
+    assert "\n" not in message and "\x1b" not in message and "\t" not in message
+    assert message.startswith("perturbations.d1[")
