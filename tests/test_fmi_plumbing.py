@@ -735,14 +735,21 @@ def test_null_arrays_and_bad_strings_are_errors(dummy_fmu_dir):
     a.free()
 
 
+def _raw_binary(fmu_dir: Path):
+    """(model description, the FMU binary loaded by ctypes, the list its log messages go to, the callbacks that
+    fill it) for calls fmpy would not make, e.g. fmi2Instantiate with bad arguments."""
+    md = read_model_description(str(fmu_dir))
+    lib = ctypes.CDLL(str(fmu_dir / "binaries" / "linux64" / "DummyModel.so"))
+    lib.fmi2Instantiate.restype = ctypes.c_void_p
+    messages: list[str] = []
+    callbacks = fmi2_callbacks(lambda env, name, status, cat, msg: messages.append(msg.decode()))
+    return md, lib, messages, callbacks
+
+
 def test_instantiate_refuses_incomplete_callbacks(dummy_fmu_dir):
     from fmpy.fmi2 import fmi2CallbackFunctions
 
-    md = read_model_description(str(dummy_fmu_dir))
-    lib = ctypes.CDLL(str(dummy_fmu_dir / "binaries" / "linux64" / "DummyModel.so"))
-    lib.fmi2Instantiate.restype = ctypes.c_void_p
-    messages = []
-    good = fmi2_callbacks(lambda env, name, status, cat, msg: messages.append(msg.decode()))
+    md, lib, messages, good = _raw_binary(dummy_fmu_dir)
     partial = fmi2CallbackFunctions()
     partial.logger = good.logger
     resources = (dummy_fmu_dir / "resources").as_uri().encode()
@@ -814,11 +821,7 @@ def test_an_fmu_in_a_folder_whose_uri_needs_escapes_runs(dummy_fmu_dir, tmp_path
 
 
 def test_a_resource_location_that_is_not_a_folder_is_refused(dummy_fmu_dir):
-    md = read_model_description(str(dummy_fmu_dir))
-    lib = ctypes.CDLL(str(dummy_fmu_dir / "binaries" / "linux64" / "DummyModel.so"))
-    lib.fmi2Instantiate.restype = ctypes.c_void_p
-    messages = []
-    cb = fmi2_callbacks(lambda env, name, status, cat, msg: messages.append(msg.decode()))
+    md, lib, messages, cb = _raw_binary(dummy_fmu_dir)
     for uri in (b"file:///nonexistent/resources", b"http://example.org/r", b"file:///tmp/%zz", b"file:///a%00b"):
         assert lib.fmi2Instantiate(b"x", 1, md.guid.encode(), uri, ctypes.byref(cb), 0, 0) is None, uri
     assert messages == ["fmuResourceLocation does not name an existing folder (the FMU's resources)",
