@@ -1,0 +1,50 @@
+/* The MPC of the native controller: the casadi-generated sqpmethod + qrqp solver of fmu_src.mpc, one NLP per
+ * variant (index = position in fmu_src.design_document.VARIANTS: 0 paper, 1 paper-published, 2 corrected).
+ *
+ * The NLPs are written at build time by fmu_src.native.mpc_codegen.write_mpc_sources into the build folder
+ * (mpc_generated.h and the casadi C files); this header and mpc_wrapper.c are the fixed part.
+ *
+ * Parameter vector p, as the Python classes build it:
+ *   SlidingMPC (corrected):  e1, e2, e3, x_d, y_d, theta_d, v_d, w_d
+ *   IntervalMPC (paper*):    z = (z_lower, z_upper), 6 numbers
+ * Decision vector w: the controls of the horizon first (u0 = (w[0], w[1])), then the slacks (SlidingMPC only).
+ */
+#ifndef UNICYCLE_MPC_H
+#define UNICYCLE_MPC_H
+
+#include "mpc_generated.h" /* UNICYCLE_MPC_MAX_W, UNICYCLE_MPC_MAX_G, UNICYCLE_MPC_MAX_P (largest sizes) */
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* return codes of unicycle_mpc_solve */
+#define UNICYCLE_MPC_OK 0
+#define UNICYCLE_MPC_FAILED 1        /* the solver did not converge (or an error / non-finite result) */
+#define UNICYCLE_MPC_ITERATION_CAP 2 /* the iteration cap was reached */
+#define UNICYCLE_MPC_NO_MPC 3        /* the variant has no MPC (e.g. empty E_f) or m is NULL */
+
+typedef struct UnicycleMPC UnicycleMPC;
+
+/* sizes of the variant's NLP; returns 0 when the variant has no MPC (e.g. empty E_f), 1 otherwise */
+int unicycle_mpc_dims(int variant, int *n_w, int *n_p, int *n_g);
+
+/* work memory for one solver instance (malloc); NULL when the variant has no MPC or memory is short */
+UnicycleMPC *unicycle_mpc_new(int variant);
+
+void unicycle_mpc_free(UnicycleMPC *m);
+
+/* the warm start after a reset, exactly as fmu_src.mpc._MPCBase.reset: w = clip(0, lbx, ubx), lam = 0
+ * (arrays of n_w, n_w, n_g doubles; nothing is written for a variant without MPC) */
+void unicycle_mpc_reset_warm_start(int variant, double *w, double *lam_x, double *lam_g);
+
+/* one solve at parameter p, warm-started from (w, lam_x, lam_g); on success (return 0) they hold the solution,
+ * on failure (return > 0: 1 failed, 2 iteration cap, 3 no MPC) they are unchanged.  Same success rule as the
+ * Python sqp path (fmu_src.mpc). */
+int unicycle_mpc_solve(UnicycleMPC *m, const double *p, double *w, double *lam_x, double *lam_g);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* UNICYCLE_MPC_H */
