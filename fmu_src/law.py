@@ -71,12 +71,12 @@ class Diagnostics:
 
     @property
     def s_norm(self) -> float:
-        return math.hypot(self.s[0], self.s[1])
+        return norm2(self.s[0], self.s[1])
 
     def values(self) -> tuple:
         """The signals named by ``DIAGNOSTIC_NAMES``, as numbers."""
         e, u0, u1, z = self.e, self.u0, self.u1, self.z
-        return (e[0], e[1], e[2], math.hypot(self.s[0], self.s[1]), u0[0], u0[1], u1[0], u1[1], self.zeta,
+        return (e[0], e[1], e[2], norm2(self.s[0], self.s[1]), u0[0], u0[1], u1[0], u1[1], self.zeta,
                 self.mode, self.V_z, self.mpc_status, self.mpc_solve_time, self.mpc_calls, self.mpc_failures,
                 int(self.saturated_v), int(self.saturated_omega), z[0], z[1], z[2], z[3], z[4], z[5],
                 int(self.included))
@@ -84,6 +84,34 @@ class Diagnostics:
 
 def _floats(values) -> list:
     return [float(x) for x in values]
+
+
+def norm2(a: float, b: float) -> float:
+    """sqrt(a^2 + b^2) evaluated as written (scaled by max(|a|, |b|) above 1e150, where a^2 would overflow).
+
+    Not ``math.hypot``: CPython's hypot has its own rounding (it differs from libm's in about 0.1 % of the
+    arguments), and the native law (fmu_src/native/law.c) evaluates this same expression to the last bit."""
+    m = max(abs(a), abs(b))
+    if m > 1e150:
+        a, b = a / m, b / m
+        return m * math.sqrt(a * a + b * b)
+    return math.sqrt(a * a + b * b)
+
+
+def _sparse(M) -> list:
+    """The rows of the matrix ``M`` as lists of their non-zero (j, M[i][j])."""
+    return [[(j, float(a)) for j, a in enumerate(row) if a != 0.0] for row in M]
+
+
+def _dot(row, x) -> float:
+    """sum_j a_j x[j] over a row of ``_sparse``, added left to right from 0.0 (the order the native law uses;
+    numpy's ``@`` and ``dot`` call BLAS kernels whose order and fused multiply-adds depend on the machine).
+    Skipping the zero entries gives the same sum as the dense one: the terms are finite, so 0 * x only adds a
+    zero."""
+    acc = 0.0
+    for j, a in row:
+        acc += a * x[j]
+    return acc
 
 
 class ControlLaw:
@@ -326,29 +354,38 @@ class PaperLaw(ControlLaw):
         self.gamma = float(ism["gamma"])
         self.F_max, self.A_max = float(ism["F_max"]), float(ism["A_max"])
         pr = design.predictor
-        self._A0c, self._A1c, self._A2c, self._Bc = (np.asarray(pr[k], float) for k in ("A0c", "A1c", "A2c", "Bc"))
-        self.Kp = [np.asarray(k, float) for k in design.lmi["K"]]
-        self.Pp = [np.asarray(p, float) for p in design.lmi["P"]]
+        self._A0c, self._A1c, self._A2c, self._Bc = (_sparse(pr[k]) for k in ("A0c", "A1c", "A2c", "Bc"))
+        self.Kp = [_sparse(k) for k in design.lmi["K"]]
+        self.Pp = [list(map(float, p)) for p in design.lmi["P"]]
         if not design.switching["empty"]:
             self.mpc = IntervalMPC(design.mpc, pr, design.lmi["P"], self.threshold)
         self.reset()
 
     def lyapunov(self, e) -> float:
-        """V_z = z'P0 z + z'P1 z+ - z'P2 z- of (22) on the predictor's z (``e`` is not used)."""
-        z = np.asarray(self.z)
+        """V_z = z'P0 z + z'P1 z+ - z'P2 z- of (22) on the predictor's z (``e`` is not used; the P_l are
+        diagonal, given as vectors); each sum is added left to right from 0.0."""
+        z = self.z
         P0, P1, P2 = self.Pp
-        return float(np.dot(P0 * z, z) + np.dot(P1 * z, np.maximum(z, 0)) - np.dot(P2 * z, np.maximum(-z, 0)))
+        a = b = c = 0.0
+        for i in range(6):
+            zi = z[i]
+            a += P0[i] * zi * zi
+            b += P1[i] * zi * (zi if zi > 0.0 else 0.0)
+            c += P2[i] * zi * (-zi if -zi > 0.0 else 0.0)
+        return a + b - c
 
     def feedback(self, e) -> tuple[float, float]:
         """u0 = K0 z + K1 z+ + K2 z- of (19) on the predictor's z (``e`` is not used)."""
-        z = np.asarray(self.z)
-        u = self.Kp[0] @ z + self.Kp[1] @ np.maximum(z, 0) + self.Kp[2] @ np.maximum(-z, 0)
-        return (float(u[0]), float(u[1]))
+        z = self.z
+        zp, zm = _positive_negative(z)
+        K0, K1, K2 = self.Kp
+        return (_dot(K0[0], z) + _dot(K1[0], zp) + _dot(K2[0], zm),
+                _dot(K0[1], z) + _dot(K1[1], zp) + _dot(K2[1], zm))
 
     def ismc(self, e, s, dt: float) -> tuple[tuple[float, float], float]:
         """u1 = -zeta s / ||s|| of (13) (zero at s = 0) with the gain zeta = gamma + F_max + A_max ||e|| of (14)."""
-        sn = math.hypot(s[0], s[1])
-        zeta = self.gamma + self.F_max + self.A_max * math.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2)
+        sn = norm2(s[0], s[1])
+        zeta = self.gamma + self.F_max + self.A_max * math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
         if sn == 0.0:
             return (0.0, 0.0), zeta
         return (-zeta * s[0] / sn, -zeta * s[1] / sn), zeta
@@ -356,9 +393,14 @@ class PaperLaw(ControlLaw):
     def advance_predictor(self, u0, dt: float) -> None:
         """One Euler step of (17): z' = A0c z + A1c z+ + A2c z- + Bc u0 (bounds summed over the vertices), z kept
         within +-1e150 so that a diverging predictor stays finite."""
-        zz = np.asarray(self.z)
-        dz = self._A0c @ zz + self._A1c @ np.maximum(zz, 0) + self._A2c @ np.maximum(-zz, 0) + self._Bc @ np.asarray(u0)
-        self.z = np.clip(zz + dt * dz, -1e150, 1e150).tolist()
+        z = self.z
+        zp, zm = _positive_negative(z)
+        new = [0.0] * 6
+        for i in range(6):
+            dz = _dot(self._A0c[i], z) + _dot(self._A1c[i], zp) + _dot(self._A2c[i], zm) + _dot(self._Bc[i], u0)
+            zi = z[i] + dt * dz
+            new[i] = -1e150 if zi < -1e150 else 1e150 if zi > 1e150 else zi
+        self.z = new
 
     def _mpc_instant(self, e, reference) -> None:
         """Problem 1 at an MPC instant; with an empty E_f (no MPC) constraint c) cannot be met: counted as an
@@ -416,9 +458,9 @@ class CorrectedLaw(ControlLaw):
     def ismc(self, e, s, dt: float) -> tuple[tuple[float, float], float]:
         """Correction 6: u1 = -zeta s / max(||s||, phi_min, zeta dt) with zeta = gamma + d_max ||(w, v)||
         + (1 + d_max) |w| |e3| from the previous step's (v, w)."""
-        sn = math.hypot(s[0], s[1])
+        sn = norm2(s[0], s[1])
         v, w = self.prev_command
-        zeta = self.gamma + self.d_max * math.hypot(w, v) + (1.0 + self.d_max) * abs(w) * abs(e[2])
+        zeta = self.gamma + self.d_max * norm2(w, v) + (1.0 + self.d_max) * abs(w) * abs(e[2])
         den = max(sn, self.phi_min, zeta * dt)
         return (-zeta * s[0] / den, -zeta * s[1] / den), zeta
 
@@ -439,11 +481,11 @@ class CorrectedLaw(ControlLaw):
         lo, hi = z[:3], z[3:]
         new = [0.0] * 6
         for i, (base, verts) in enumerate(self._pred_rows):
-            up = sum(a * (hi[j] if a > 0 else lo[j]) for j, a in base)
-            dn = sum(a * (lo[j] if a > 0 else hi[j]) for j, a in base)
+            up, dn = _bounds(base, lo, hi)
             if verts:
-                up += max(sum(m * (hi[j] if m > 0 else lo[j]) for j, m in v) for v in verts)
-                dn += min(sum(m * (lo[j] if m > 0 else hi[j]) for j, m in v) for v in verts)
+                ups, dns = zip(*(_bounds(v, lo, hi) for v in verts))
+                up += max(ups)
+                dn += min(dns)
             bu = u0[i] if i < 2 else 0.0
             new[i] = lo[i] + dt * (dn + bu)
             new[i + 3] = hi[i] + dt * (up + bu)
@@ -459,6 +501,25 @@ class CorrectedLaw(ControlLaw):
     def _solve_mpc(self, e, reference) -> MPCResult:
         """Correction 7 from the measured e and the current reference."""
         return self.mpc.solve(e, reference)
+
+
+def _positive_negative(z) -> tuple[list, list]:
+    """z+ = max(z, 0) and z- = max(-z, 0), elementwise."""
+    return [x if x > 0.0 else 0.0 for x in z], [-x if -x > 0.0 else 0.0 for x in z]
+
+
+def _bounds(row, lo, hi) -> tuple[float, float]:
+    """Upper and lower bound of sum_j a_j e_j over lo <= e <= hi for a row of non-zero (j, a_j), each added left
+    to right from 0.0."""
+    up = dn = 0.0
+    for j, a in row:
+        if a > 0:
+            up += a * hi[j]
+            dn += a * lo[j]
+        else:
+            up += a * lo[j]
+            dn += a * hi[j]
+    return up, dn
 
 
 _POSE_NAMES = ("x", "y", "theta")
