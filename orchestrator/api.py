@@ -18,7 +18,7 @@ from fmu_src.design import DEFAULT_VARIANT, Design, DesignError, design as make_
 from fmu_src.outputs import OutputError, Staged, Stop
 from fmu_src.scenario import Scenario, ScenarioError
 
-from . import MASTERS, inprocess, plots
+from . import FMU_KINDS, MASTERS, inprocess, plots
 from .results import write_csv, write_violations
 from .summary import run_label, summarise
 
@@ -99,7 +99,7 @@ def resolve_scenario(scenario) -> Scenario:
 def run(scenario="paper", variant: str = DEFAULT_VARIANT, engine: str = "fmpy", master: str = "gauss-seidel",
         stop_time: float | None = None, step: float | None = None, fmu_dir: str | Path | None = None,
         progress=None, allow_unverified: bool = False, stop: Stop | None = None,
-        scratch_beside: str | Path | None = None) -> Result:
+        scratch_beside: str | Path | None = None, kind: str = "python") -> Result:
     """Run the closed loop and summarise it.
 
     Parameters
@@ -110,7 +110,8 @@ def run(scenario="paper", variant: str = DEFAULT_VARIANT, engine: str = "fmpy", 
     master : "gauss-seidel" or "jacobi" (fmpy engine only).
     stop_time, step : override the scenario's, validated by the scenario's own rules (``ScenarioError``, e.g.
         a step above the MPC application time h); the design and the FMUs stay the scenario's.
-    fmu_dir : where the FMUs are (built there first if missing or stale).
+    fmu_dir : where the FMUs are (built there first if missing or stale; default ``build/fmus`` for the python kind,
+        ``build/fmus-native`` for the native kind).
     progress : optional callable ``progress(t, stop_time)``, called as the simulated time t advances.
     allow_unverified : use a design whose a-posteriori check failed (else ``VerificationError`` before any
         FMU is built or any simulation runs).
@@ -118,6 +119,8 @@ def run(scenario="paper", variant: str = DEFAULT_VARIANT, engine: str = "fmpy", 
         run stops at its next check: after the design, between FMU builds and loads, before every step.
     scratch_beside : the fmpy engine extracts the FMUs into a hidden folder beside this path, removed after the
         run (default: in the system's temporary folder; see ``fmu_src.outputs.scratch``).
+    kind : "python" (default: the pythonfmu FMUs) or "native" (the C FMUs, no Python at run time), fmpy engine
+        only; recorded as ``fmu_kind`` in the summary (absent for an in-process run, which runs no FMU).
 
     Raises
     ------
@@ -133,6 +136,10 @@ def run(scenario="paper", variant: str = DEFAULT_VARIANT, engine: str = "fmpy", 
         raise UsageError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
     if master not in MASTERS:
         raise UsageError(f"master must be one of {', '.join(MASTERS)}, got {master!r}")
+    if kind not in FMU_KINDS:
+        raise UsageError(f"kind must be one of {', '.join(FMU_KINDS)}, got {kind!r}")
+    if engine == "in-process" and kind != "python":
+        raise UsageError(f"kind {kind!r} needs the fmpy engine: an in-process run uses no FMU")
     stop_time, step = horizon(sc, stop_time, step)
     stop = stop or Stop()
     d = make_design(sc, variant, allow_unverified)
@@ -145,8 +152,8 @@ def run(scenario="paper", variant: str = DEFAULT_VARIANT, engine: str = "fmpy", 
 
         signals, wall = cosim.simulate(sc, variant, stop_time, step, master=master, fmu_dir=fmu_dir,
                                        progress=progress, allow_unverified=allow_unverified, stop=stop,
-                                       scratch_beside=scratch_beside)
-        summary = summarise(signals, sc, variant, "fmpy", wall, step, master=master)
+                                       scratch_beside=scratch_beside, kind=kind)
+        summary = summarise(signals, sc, variant, "fmpy", wall, step, master=master, fmu_kind=kind)
     return Result(signals=signals, summary=summary, design=d, scenario=sc)
 
 

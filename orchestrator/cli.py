@@ -41,7 +41,7 @@ from pathlib import Path
 from fmu_src.design_document import DEFAULT_VARIANT, VARIANTS
 from fmu_src.outputs import Interrupted, Staged, Stop
 
-from . import MASTERS
+from . import FMU_KINDS, MASTERS
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_VIOLATION = 0, 1, 2, 3
 #: the signals that stop a command cleanly; its exit status is then 128 + the signal number (130, 143)
@@ -138,11 +138,14 @@ def _parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="run the closed loop (FMU co-simulation by default)")
     _add_common(p)
     p.add_argument("--in-process", action="store_true", help="plain Python loop instead of the FMUs")
+    p.add_argument("--kind", default="python", choices=FMU_KINDS,
+                   help="FMUs to co-simulate: python (pythonfmu, default) or native (C, no Python at run time)")
     p.add_argument("--master", default="gauss-seidel", choices=MASTERS, help="co-simulation master algorithm")
     p.add_argument("--stop-time", type=float, help="override the scenario's stop time [s]")
     p.add_argument("--step", type=float, help="override the scenario's step size [s]")
     p.add_argument("--out", help="results folder (default: results/<scenario>-<variant>/)")
-    p.add_argument("--fmu-dir", default="build/fmus", help="FMUs to use (built if missing or stale)")
+    p.add_argument("--fmu-dir", help="FMUs to use (built if missing or stale; default: build/fmus, "
+                                     "build/fmus-native with --kind native)")
     p.add_argument("--allow-violations", action="store_true", help="exit 0 even if a constraint is violated")
 
     p = sub.add_parser("check", help="FMI compliance checks on FMUs; exit status = number of FMUs with problems")
@@ -250,27 +253,33 @@ def _build(args, stop: Stop) -> int:
 def _run(args, stop: Stop) -> int:
     from fmu_src.design import describe_failures
 
-    from .api import horizon, resolve_scenario, run
+    from .api import UsageError, horizon, resolve_scenario, run
 
     sc = resolve_scenario(args.scenario)
+    if args.in_process and args.kind != "python":
+        raise UsageError(f"--kind {args.kind} needs the FMUs: it cannot be combined with --in-process")
     out, root = _target(args, sc)
     with Staged(out, "results folder", root=root) as folder:  # refused here, before the design and the run
         horizon(sc, args.stop_time, args.step)  # so is a bad --stop-time or --step, before any build
         if not args.in_process:
-            from fmu_src.fmi.package import build_all, is_current
+            from .cosim import DEFAULT_FMU_DIRS, packaging
 
-            if not is_current(sc, args.variant, args.fmu_dir, args.allow_unverified):
+            args.fmu_dir = args.fmu_dir or str(DEFAULT_FMU_DIRS[args.kind])
+            package = packaging(args.kind)
+            if not package.is_current(sc, args.variant, args.fmu_dir, args.allow_unverified):
                 Staged(args.fmu_dir, "FMU folder").check()
-                with _step(args.quiet, f"building the FMUs into {args.fmu_dir}/ (missing or stale)"):
-                    build_all(sc, args.variant, Path(args.fmu_dir), allow_unverified=args.allow_unverified,
-                              stop=stop)
+                kind = " native" if args.kind == "native" else ""
+                with _step(args.quiet, f"building the{kind} FMUs into {args.fmu_dir}/ (missing or stale)"):
+                    package.ensure_built(sc, args.variant, Path(args.fmu_dir),
+                                         allow_unverified=args.allow_unverified, stop=stop)
         desc = f"{'in-process' if args.in_process else 'co-simulation'} {sc.name}/{args.variant}"
+        desc += " (native FMUs)" if args.kind == "native" else ""
         with _simulation_bar(args.quiet, desc) as progress, warnings.catch_warnings():
             warnings.simplefilter("ignore")
             result = run(sc, variant=args.variant, engine="in-process" if args.in_process else "fmpy",
                          master=args.master, stop_time=args.stop_time, step=args.step, fmu_dir=args.fmu_dir,
                          progress=progress, allow_unverified=args.allow_unverified, stop=stop,
-                         scratch_beside=Path(out).resolve())
+                         scratch_beside=Path(out).resolve(), kind=args.kind)
         result.write_into(folder, stop=stop)
     if not result.design.verification["passed"]:
         print(f"unicycle-cosim: warning: unverified design used (--allow-unverified): "

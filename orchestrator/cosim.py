@@ -11,6 +11,12 @@ parallel hosts such as libcosim do; the plant therefore applies each command one
 The controller is evaluated at every point t_0..t_N (like the in-process loop), the plant and the reference are
 stepped N times.  Values go through preallocated ctypes arrays: nothing is looked up or parsed per step.
 
+FMU kinds
+---------
+``python`` (default): the pythonfmu FMUs of ``fmu_src.fmi.package``, in ``build/fmus``; ``native``: the C FMUs of
+``fmu_src.native.package`` (no Python at run time), in ``build/fmus-native``.  Both have the same variables, so the
+masters, the checks and the results are the same.
+
 The FMUs are extracted into a ``fmu_src.outputs.scratch`` folder (hidden, named after this process, removed after
 the run, or at the next start if the run was killed), beside the results where the caller says so.  A ``Stop``
 request is honoured between two FMU loads and before each step, never during an FMU call: the FMUs are then
@@ -30,11 +36,28 @@ from fmpy.fmi2 import (FMU2Slave, fmi2Boolean, fmi2CallbackAllocateMemoryTYPE, f
 from fmpy import calloc, free
 from fmpy.logging import addLoggerProxy
 
-from fmu_src.fmi.package import ensure_built
 from fmu_src.law import DIAGNOSTIC_NAMES
 from fmu_src.outputs import TOOL, Stop, scratch
 
+from . import FMU_KINDS
 from .results import COMMANDS, POSE, REFERENCE, to_array
+
+
+#: the folder the FMUs of each kind (``orchestrator.FMU_KINDS``) are built into by default
+DEFAULT_FMU_DIRS = {"python": Path("build/fmus"), "native": Path("build/fmus-native")}
+
+
+def packaging(kind: str):
+    """The module that builds and stamps the FMUs of ``kind``: ``fmu_src.fmi.package`` (python) or
+    ``fmu_src.native.package`` (native), both with ``is_current(scenario, variant, out_dir, allow_unverified)`` and
+    ``ensure_built(scenario, variant, out_dir, allow_unverified, stop) -> {name: path}``."""
+    if kind not in FMU_KINDS:
+        raise ValueError(f"FMU kind must be one of {', '.join(FMU_KINDS)}, got {kind!r}")
+    if kind == "native":
+        from fmu_src.native import package
+    else:
+        from fmu_src.fmi import package
+    return package
 
 
 class FMUError(RuntimeError):
@@ -156,7 +179,7 @@ class Port:
 
 def simulate(scenario, variant: str, stop_time: float, step: float, master: str = "gauss-seidel",
              fmu_dir=None, progress=None, allow_unverified: bool = False, stop: Stop | None = None,
-             scratch_beside=None):
+             scratch_beside=None, kind: str = "python"):
     """Co-simulate the three FMUs; returns (signals, wall_time_s) like ``inprocess.simulate``.
 
     Parameters
@@ -164,8 +187,8 @@ def simulate(scenario, variant: str, stop_time: float, step: float, master: str 
     scenario, variant, stop_time, step, master
         The run (``master``: ``"gauss-seidel"`` or ``"jacobi"``, see the module docstring).
     fmu_dir : str or Path, optional
-        The FMUs (default ``build/fmus``), rebuilt first when missing or stale (``ensure_built``: a folder holding
-        files the tool did not write is refused, never overwritten).
+        The FMUs (default ``DEFAULT_FMU_DIRS[kind]``), rebuilt first when missing or stale (``ensure_built`` of the
+        kind's ``packaging``: a folder holding files the tool did not write is refused, never overwritten).
     progress : callable, optional
         ``progress(t, stop_time)`` as the simulated time t advances, and once at the end.
     allow_unverified : bool
@@ -174,12 +197,15 @@ def simulate(scenario, variant: str, stop_time: float, step: float, master: str 
         Checked during the build, between FMU loads and before every step (``Interrupted``).
     scratch_beside : str or Path, optional
         The FMUs are extracted into a hidden folder beside this path (default: in the system's temporary folder).
+    kind : str
+        ``"python"`` (pythonfmu FMUs) or ``"native"`` (C FMUs), see ``FMU_KINDS``.
     """
     stop = stop or Stop()
     if master not in ("gauss-seidel", "jacobi"):
         raise ValueError(f"unknown master {master!r}")
-    fmu_dir = Path(fmu_dir or "build/fmus")
-    paths = ensure_built(scenario, variant, fmu_dir, allow_unverified=allow_unverified, stop=stop)
+    package = packaging(kind)
+    fmu_dir = Path(fmu_dir or DEFAULT_FMU_DIRS[kind])
+    paths = package.ensure_built(scenario, variant, fmu_dir, allow_unverified=allow_unverified, stop=stop)
     n = int(round(stop_time / step))
     every = max(1, n // 1000)
     rows = []

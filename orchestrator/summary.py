@@ -67,8 +67,11 @@ def tracking_verdict(tracking: dict, stop_time: float) -> tuple[bool, str]:
 
 
 def summarise(signals: np.ndarray, scenario, variant: str, engine: str, wall_time_s: float, step_size: float,
-              master: str | None = None, last_window: float = 10.0) -> dict:
+              master: str | None = None, last_window: float = 10.0, fmu_kind: str | None = None) -> dict:
     """The ``summary.json`` document (schema in the README).
+
+    ``fmu_kind`` is the kind of FMUs a co-simulation ran (``"python"`` or ``"native"``); like ``master`` it is
+    recorded for co-simulations only (an in-process run has neither).
 
     ``last_window`` is the length of the final window of the ``*_last_10s`` figures; a shorter run uses its whole
     length, recorded as ``last_window_s``.
@@ -137,13 +140,17 @@ def summarise(signals: np.ndarray, scenario, variant: str, engine: str, wall_tim
     }
     if master is not None:
         summary["master"] = master
+    if fmu_kind is not None:
+        summary["fmu_kind"] = fmu_kind
     return summary
 
 
 def run_label(summary: dict) -> str:
     """The run named once each by scenario, variant and engine (with the master of a co-simulation)."""
     master = f" ({summary['master']})" if "master" in summary else ""
-    return f"scenario {summary['scenario']}, variant {summary['variant']}, engine {summary['engine']}{master}"
+    kind = f", {summary['fmu_kind']} FMUs" if summary.get("fmu_kind") else ""
+    return (f"scenario {summary['scenario']}, variant {summary['variant']}, engine {summary['engine']}{master}"
+            f"{kind}")
 
 
 def text_summary(summary: dict) -> str:
