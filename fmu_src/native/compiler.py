@@ -1,8 +1,10 @@
 """The one way native sources are compiled: ``compile_shared`` runs the system C compiler (``$CC``, else ``cc``)
-with ``-std=c99 -O2 -fPIC -shared -Wall -Wextra -Werror`` and links against libm only.
+with ``-std=c99 -O2 -ffp-contract=off -fPIC -shared -Wall -Wextra -Werror`` and links against libm only.
 
 A failure or any warning raises ``CompileError`` with the compiler's output, so that every native source of the
 product stays warning-free.  Symbols are exported with the default visibility (the FMI functions must be).
+``-ffp-contract=off`` keeps every multiply and add rounded on its own (no fused multiply-add, whatever the compiler
+or target), so that the native law computes what the Python law computes, to the last bit.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import subprocess
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
-FLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror")
+FLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror")
 
 
 class CompileError(RuntimeError):
