@@ -121,7 +121,7 @@ def design(scenario: Scenario, variant: str = DEFAULT_VARIANT, allow_unverified:
               "d_max": scenario.d_max}
     mpc = {"horizon": scenario.horizon, "prediction_step": scenario.prediction_step,
            "application_time": scenario.application_time, "W0": list(scenario.W0), "W1": list(scenario.W1),
-           "W2": list(scenario.W2)}
+           "W2": list(scenario.W2), "solver": scenario.mpc_solver, "time_budget": scenario.time_budget}
     smin = sinc_minimum()
     if variant == "corrected":
         out = _design_corrected(scenario, rb, e0, smin, limits, mpc)

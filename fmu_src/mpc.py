@@ -1,8 +1,25 @@
-"""Model predictive control with casadi/IPOPT: Problem 1 on the interval predictor (17) for the paper variants, and
+"""Model predictive control with casadi: Problem 1 on the interval predictor (17) for the paper variants, and
 the MPC of correction 7 on the sliding dynamics (16) for the corrected variant.
 
-Both build their NLP once, warm-start IPOPT from the previous solution, and return an ``MPCResult``; a failed or
-infeasible solve is reported (``success`` false) and never yields NaN: the law then falls back to the state feedback.
+Both build their NLP once, as one symbolic problem solved by either of two solvers (``SOLVERS``):
+
+``"ipopt"``
+    casadi's IPOPT interface (interior point), warm-started from the previous solution and multipliers.
+``"sqp"``
+    casadi's ``sqpmethod`` with the ``qrqp`` active-set QP solver, warm-started likewise.  Its options
+    (``SQP_OPTIONS``) print nothing and measure no time, so that the C code casadi generates from it
+    (``fmu_src.native.mpc_codegen``) runs the same iterations.
+
+Success rule (both solvers): the solver reports convergence and every number of the solution and its multipliers
+is finite.  For sqp, convergence is ``stats()["return_status"] == "Solve_Succeeded"`` (primal infeasibility
+< ``tol_pr`` and dual infeasibility < ``tol_du`` before ``SQP_MAX_ITER`` iterations); reaching the iteration cap
+(``"Maximum_Iterations_Exceeded"``) or a step below ``min_step_size`` without convergence
+(``"Search_Direction_Becomes_Too_Small"``) is a failure.  casadi's generated C returns 0 in all three cases, so
+the generator patches it to return the same verdict (``mpc_codegen``).  An optional wall-clock budget
+(``time_budget_s``) counts a slower solve as failed, which makes runs depend on the machine.
+
+A failed solve is reported (``success`` false), never yields NaN and resets the warm start: the law then falls
+back to the state feedback.
 """
 
 from __future__ import annotations
@@ -12,6 +29,8 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+
+SOLVERS = ("ipopt", "sqp")
 
 _IPOPT = {
     "ipopt.print_level": 0,
@@ -26,7 +45,48 @@ _IPOPT = {
     "ipopt.warm_start_mult_bound_push": 1e-6,
     "ipopt.mu_init": 1e-3,
 }
-_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+_IPOPT_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+#: the iteration cap of the sqp solver: reaching it is a failure
+SQP_MAX_ITER = 50
+#: sqpmethod + qrqp, exact Hessian, L1 merit line search; silent and deterministic (no timing, no printing).
+#: tol_du 1e-4 on the unscaled Lagrangian gradient (the slack penalties are 1e4); 10 line-search steps; each QP
+#: capped at 100 active-set iterations (a QP that stops there still gives the step it has, in Python and in C).
+SQP_OPTIONS = {
+    "qpsol": "qrqp",
+    "max_iter": SQP_MAX_ITER,
+    "tol_pr": 1e-6,
+    "tol_du": 1e-4,
+    "max_iter_ls": 10,
+    "print_header": False,
+    "print_iteration": False,
+    "print_status": False,
+    "print_time": False,
+    "error_on_fail": False,
+    "qpsol_options": {"max_iter": 100, "print_iter": False, "print_header": False, "print_info": False,
+                      "error_on_fail": False},
+}
+SQP_OK = "Solve_Succeeded"
+SQP_ITERATION_CAP = "Maximum_Iterations_Exceeded"
+#: the status of a solve that converged but took longer than its wall-clock budget
+TIME_BUDGET_EXCEEDED = "Time_Budget_Exceeded"
+
+
+def nlp_solver(name: str, solver: str, nlp: dict) -> ca.Function:
+    """The casadi ``nlpsol`` of ``solver`` ("ipopt" or "sqp") for the NLP ``{"x", "p", "f", "g"}``."""
+    if solver == "ipopt":
+        return ca.nlpsol(name, "ipopt", nlp, _IPOPT)
+    if solver == "sqp":
+        return ca.nlpsol(name, "sqpmethod", nlp, SQP_OPTIONS)
+    raise ValueError(f"unknown MPC solver {solver!r}; expected one of {', '.join(SOLVERS)}")
+
+
+def _solver_settings(design_mpc: dict, solver: str | None) -> tuple[str, float]:
+    """(solver, wall-clock budget in s, 0 = none) of a design's ``mpc`` record; ``solver`` overrides it.  A design
+    document written before these fields existed used IPOPT with no budget."""
+    name = solver or design_mpc.get("solver", "ipopt")
+    budget = float(design_mpc.get("time_budget", 0.0)) * float(design_mpc["application_time"])
+    return name, budget
 
 
 @dataclass
@@ -43,14 +103,28 @@ class MPCResult:
 
 
 class _MPCBase:
-    """Shared solver plumbing: one IPOPT instance, warm start, never-NaN results."""
+    """Shared solver plumbing: one solver instance, warm start, success rule, never-NaN results."""
+
+    solver: str
+    time_budget_s: float
 
     def _build_solver(self, w, p, f, g, lbx, ubx, lbg, ubg, extra):
-        self._solver = ca.nlpsol("mpc", "ipopt", {"x": w, "p": p, "f": f, "g": g}, _IPOPT)
+        self.nlp = {"x": w, "p": p, "f": f, "g": g}
+        self._solver = nlp_solver("mpc", self.solver, self.nlp)
         self._trajectory = ca.Function("traj", [w, p], extra)
         self._lbx, self._ubx = np.asarray(lbx, float), np.asarray(ubx, float)
         self._lbg, self._ubg = np.asarray(lbg, float), np.asarray(ubg, float)
         self.reset()
+
+    @property
+    def solver_function(self) -> ca.Function:
+        """The casadi ``nlpsol`` (inputs x0, p, lbx, ubx, lbg, ubg, lam_x0, lam_g0)."""
+        return self._solver
+
+    @property
+    def bounds(self) -> dict:
+        """lbx, ubx, lbg, ubg of the NLP, as float arrays (copies)."""
+        return {"lbx": self._lbx.copy(), "ubx": self._ubx.copy(), "lbg": self._lbg.copy(), "ubg": self._ubg.copy()}
 
     def reset(self) -> None:
         """Forget the warm start."""
@@ -67,22 +141,30 @@ class _MPCBase:
         self._lam_x = np.array(state["lam_x"], float)
         self._lam_g = np.array(state["lam_g"], float)
 
+    def _converged(self) -> tuple[str, bool]:
+        """(status, whether it counts as converged) of the last solve, by the solver's own report."""
+        status = self._solver.stats()["return_status"]
+        return status, (status in _IPOPT_OK) if self.solver == "ipopt" else (status == SQP_OK)
+
     def _run(self, p, lbg=None, ubg=None):
         t0 = time.perf_counter()
         sol = self._solver(x0=self._x0, p=p, lbx=self._lbx, ubx=self._ubx,
                            lbg=self._lbg if lbg is None else lbg, ubg=self._ubg if ubg is None else ubg,
                            lam_x0=self._lam_x, lam_g0=self._lam_g)
         elapsed = time.perf_counter() - t0
-        status = self._solver.stats()["return_status"]
+        status, converged = self._converged()
         w = np.asarray(sol["x"]).ravel()
-        finite = bool(np.all(np.isfinite(w)))
-        success = status in _OK and finite
+        lam_x, lam_g = np.asarray(sol["lam_x"]).ravel(), np.asarray(sol["lam_g"]).ravel()
+        finite = bool(np.all(np.isfinite(w)) and np.all(np.isfinite(lam_x)) and np.all(np.isfinite(lam_g)))
+        if converged and self.time_budget_s > 0.0 and elapsed > self.time_budget_s:
+            status, converged = TIME_BUDGET_EXCEEDED, False
+        success = converged and finite
         if success:
-            self._x0 = w
-            self._lam_x = np.asarray(sol["lam_x"]).ravel()
-            self._lam_g = np.asarray(sol["lam_g"]).ravel()
+            self._x0, self._lam_x, self._lam_g = w, lam_x, lam_g
         else:
             self.reset()
+            if not finite:
+                w = np.where(np.isfinite(w), w, 0.0)
         return w, status, success, elapsed
 
 
@@ -106,7 +188,8 @@ class SlidingMPC(_MPCBase):
     <= speed_max, and the terminal e(T)' P e(T) <= 1.
     """
 
-    def __init__(self, design_mpc: dict, P, limits: dict):
+    def __init__(self, design_mpc: dict, P, limits: dict, solver: str | None = None):
+        self.solver, self.time_budget_s = _solver_settings(design_mpc, solver)
         N, dt = int(design_mpc["horizon"]), float(design_mpc["prediction_step"])
         self.N = N
         sc = float(design_mpc["weight_scale"])
@@ -181,7 +264,9 @@ class IntervalMPC(_MPCBase):
     z(t_i + T) in E_f.  The predictor is integrated by explicit Euler with ``substeps`` per prediction step, and
     z+ = max(z, 0), z- = max(-z, 0) as written (non-smooth; IPOPT is what the paper's nlmpc uses)."""
 
-    def __init__(self, design_mpc: dict, predictor: dict, P, threshold: float, substeps: int = 10):
+    def __init__(self, design_mpc: dict, predictor: dict, P, threshold: float, substeps: int = 10,
+                 solver: str | None = None):
+        self.solver, self.time_budget_s = _solver_settings(design_mpc, solver)
         N, dt = int(design_mpc["horizon"]), float(design_mpc["prediction_step"])
         self.N = N
         A0c, A1c, A2c, Bc = (ca.DM(np.asarray(predictor[k], float)) for k in ("A0c", "A1c", "A2c", "Bc"))

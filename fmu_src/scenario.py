@@ -30,6 +30,16 @@ MAX_SAMPLES = 10_000_000
 MAX_MAGNITUDE = 1e9
 """Largest magnitude of any real-valued field, so that products of a few fields stay far inside the float range."""
 
+MPC_SOLVERS = ("ipopt", "sqp")
+"""The MPC's NLP solvers (``mpc.solver``; ``fmu_src.mpc.SOLVERS``): casadi's IPOPT, or its sqpmethod with the qrqp
+QP solver (the one the native controller FMU runs as generated C)."""
+
+DEFAULT_MPC_SOLVER = "ipopt"
+"""``mpc.solver`` when the scenario does not name one."""
+
+MAX_TIME_BUDGET = 1.0
+"""Largest ``mpc.time_budget``, a fraction of the application time h: a solve may take at most h."""
+
 MAX_FILE_BYTES = 1_000_000
 """Largest scenario file read [bytes]; ``scenarios/paper.toml`` has under 2 kB."""
 
@@ -77,9 +87,13 @@ _SCHEMA = {
     "initial": {"pose": list, "interval_half_width": float},
     "ismc": {"gamma": float},
     "mpc": {"horizon": int, "prediction_step": float, "application_time": float, "W0": "weight",
-            "W1": "weight", "W2": "weight"},
+            "W1": "weight", "W2": "weight", "solver": str, "time_budget": float},
     "switching": {"epsilon": float},
 }
+
+
+#: keys that may be left out, with the value they then take
+_OPTIONAL = {"mpc.solver": DEFAULT_MPC_SOLVER, "mpc.time_budget": 0.0}
 
 
 def _number(path: str, value, integer: bool = False) -> float:
@@ -110,7 +124,7 @@ def _check_keys(path: str, data: dict, schema: dict) -> None:
     if unknown:
         raise ScenarioError(f"{where}: unknown key(s) {', '.join(sorted(map(_show, unknown)))}; "
                             f"allowed: {', '.join(schema)}")
-    missing = [k for k in schema if k not in data]
+    missing = [k for k in schema if k not in data and f"{path}.{k}" not in _OPTIONAL]
     if missing:
         raise ScenarioError(f"{where}: missing key(s) {', '.join(missing)}")
 
@@ -232,6 +246,8 @@ class Scenario:
     W0: tuple[float, ...]
     W1: tuple[float, ...]
     W2: tuple[float, ...]
+    mpc_solver: str
+    time_budget: float
     epsilon: float
     reference_bounds: dict
 
@@ -325,6 +341,14 @@ class Scenario:
                 raise ScenarioError(f"mpc.{key}: weights must be >= 0 (Problem 1), got {diag}")
             weights[key] = diag
 
+        solver = mpc.get("solver", _OPTIONAL["mpc.solver"])
+        if not isinstance(solver, str) or solver not in MPC_SOLVERS:
+            raise ScenarioError(f"mpc.solver: must be one of {', '.join(map(repr, MPC_SOLVERS))}, got {_show(solver)}")
+        time_budget = _number("mpc.time_budget", mpc.get("time_budget", _OPTIONAL["mpc.time_budget"]))
+        if not 0.0 <= time_budget <= MAX_TIME_BUDGET:
+            raise ScenarioError(f"mpc.time_budget: a fraction of h in [0, {MAX_TIME_BUDGET:g}] (0 = no budget), got "
+                                f"{time_budget:g}")
+
         epsilon = _number("switching.epsilon", data["switching"]["epsilon"])
         if epsilon <= 0:
             raise ScenarioError(f"switching.epsilon: must be > 0, eq. (22), got {epsilon:g}")
@@ -345,7 +369,8 @@ class Scenario:
             x_set=x_set, y_set=y_set, v_set=v_set, omega_set=w_set, d_max=d_max, d1=profiles[0],
             d2=profiles[1], reference_spec=dict(data["reference"]), pose0=pose0,
             interval_half_width=half_width, gamma=gamma, horizon=horizon, prediction_step=pred_step,
-            application_time=app_time, W0=weights["W0"], W1=weights["W1"], W2=weights["W2"], epsilon=epsilon,
+            application_time=app_time, W0=weights["W0"], W1=weights["W1"], W2=weights["W2"], mpc_solver=solver,
+            time_budget=time_budget, epsilon=epsilon,
             reference_bounds=bounds,
         )
 
@@ -412,7 +437,7 @@ class Scenario:
             "ismc": {"gamma": self.gamma},
             "mpc": {"horizon": self.horizon, "prediction_step": self.prediction_step,
                     "application_time": self.application_time, "W0": weight(self.W0), "W1": weight(self.W1),
-                    "W2": weight(self.W2)},
+                    "W2": weight(self.W2), "solver": self.mpc_solver, "time_budget": self.time_budget},
             "switching": {"epsilon": self.epsilon},
         }
 
