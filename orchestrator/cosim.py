@@ -108,11 +108,18 @@ class Slave:
         log = "; ".join(self.messages[-3:]) or "no log message"
         return FMUError(f"{self.name}: {what} failed ({exc}): {log}")
 
-    def start(self, start_time: float = 0.0) -> None:
+    def start(self, start_time: float = 0.0, parameters: dict | None = None) -> None:
+        """Instantiate and initialise; ``parameters`` ({name: value}) are set in initialization mode."""
         self.call("fmi2Instantiate", self.fmu.instantiate, False, self._callbacks, False)
         self._instantiated = True
         self.call("fmi2SetupExperiment", self.fmu.setupExperiment, None, start_time, None)
         self.call("fmi2EnterInitializationMode", self.fmu.enterInitializationMode)
+        for name, value in (parameters or {}).items():
+            if name not in self.vars:
+                raise FMUError(f"{self.name}: the FMU has no variable {name}")
+            var = self.vars[name]
+            setter = getattr(self.fmu, f"set{var.type}")
+            self.call(f"fmi2Set{var.type} of {name}", setter, [var.valueReference], [value])
         self.call("fmi2ExitInitializationMode", self.fmu.exitInitializationMode)
 
     def port(self, names, direction: str) -> "Port":
