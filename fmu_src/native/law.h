@@ -75,6 +75,17 @@ void unicycle_law_free(UnicycleLaw *law);
 int unicycle_law_step(UnicycleLaw *law, double t, const double pose[3], const double ref[5], double dt,
                       double *v, double *omega, double diag[UNICYCLE_N_DIAGNOSTICS], char *err, size_t n);
 
+/* sizeof(UnicycleLaw) and sizeof(UnicycleLawState), for hosts that allocate the law themselves (ctypes) */
+size_t unicycle_law_size(void);
+size_t unicycle_law_state_size(void);
+
+/* copy the state out (FMU get state: the continuation from a restored copy is bit identical) */
+void unicycle_law_save(const UnicycleLaw *law, UnicycleLawState *out);
+
+/* copy a saved state in; non-zero with a message (state unchanged) if it cannot be a state of this law
+ * (a flag, mode or status out of range, counters that do not add up, a non-finite number) */
+int unicycle_law_restore(UnicycleLaw *law, const UnicycleLawState *in, char *err, size_t n);
+
 /* the controller's calculated parameters of a variant by name (gamma, F_max, A_max, beta, epsilon,
  * application_time, v_max, omega_max, threshold, ...); NaN if unknown or not defined for the variant */
 double unicycle_design_number(int variant, const char *name);
