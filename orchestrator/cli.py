@@ -14,7 +14,10 @@ Exit status of ``design``, ``build`` and ``run``:
    temporary and staging folders removed, the previous outputs left as they were, and one line says where
    ("interrupted at t = 1.234 s of 40 s (SIGINT)").
 
-``check`` exits with the number of FMUs with problems.  Errors are one line on stderr.  Progress goes to stderr (none
+``sweep`` (a robustness campaign on Dask, ``orchestrator.sweep``) exits 0 when every case kept its constraints, 3
+when a case violated one, 1 when a case errored (before 3), 2 for a bad campaign file or option, 130/143 when
+stopped (the finished cases stay in the campaign folder; ``--resume`` continues).  ``check`` exits with the number
+of FMUs with problems.  Errors are one line on stderr.  Progress goes to stderr (none
 with ``--quiet``): the FMU build as one step ("building the FMUs into D/ ... done in 7.9 s"), then a bar with the
 simulated time, its rate (simulated seconds per wall-clock second) and the time left.
 
@@ -148,6 +151,19 @@ def _parser() -> argparse.ArgumentParser:
                                      "build/fmus-native with --kind native)")
     p.add_argument("--allow-violations", action="store_true", help="exit 0 even if a constraint is violated")
 
+    p = sub.add_parser("sweep", help="robustness campaign: the cases of a campaign file on Dask workers")
+    p.add_argument("campaign", metavar="CAMPAIGN", help="campaign TOML file, or a shipped campaign (default)")
+    p.add_argument("--variant", choices=VARIANTS, help="override the campaign's variant(s)")
+    p.add_argument("--engine", choices=("in-process", "fmpy"), help="override the campaign's engine")
+    p.add_argument("--cases", type=int, help="override the number of cases")
+    p.add_argument("--seed", type=int, help="override the campaign's seed")
+    p.add_argument("--stop-time", type=float, help="override the campaign's stop time [s]")
+    p.add_argument("--workers", type=int, help="local worker processes, one thread each (default: the CPUs)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler, e.g. tcp://host:8786")
+    p.add_argument("--out", help="campaign folder (default: results/campaign-<name>/)")
+    p.add_argument("--resume", action="store_true", help="keep the finished cases in --out and run the others")
+    p.add_argument("--quiet", action="store_true", help="no progress, no report text")
+
     p = sub.add_parser("check", help="FMI compliance checks on FMUs; exit status = number of FMUs with problems")
     p.add_argument("fmus", nargs="+", help="FMU files or extracted FMU folders")
     return ap
@@ -189,6 +205,8 @@ def _dispatch(args, stop: Stop) -> int:
             return _design(args, stop)
         if args.command == "run":
             return _run(args, stop)
+        if args.command == "sweep":
+            return _sweep(args, stop)
         return _build(args, stop)
     except Interrupted as exc:
         return _interrupted(exc.where, exc.signum)
@@ -296,6 +314,64 @@ def _run(args, stop: Stop) -> int:
         print(f"unicycle-cosim: constraint violated: {'; '.join(broken)}", file=sys.stderr)
         return EXIT_OK if args.allow_violations else EXIT_VIOLATION
     return EXIT_OK
+
+
+def _sweep(args, stop: Stop) -> int:
+    """``sweep``: exit 0 every case kept its constraints, 3 one violated them, 1 one errored, 2 bad input."""
+    from .campaign import CampaignError, load
+    from .sweep import check_scheduler, exit_status, sweep
+
+    try:
+        campaign = load(args.campaign)
+        try:
+            campaign = campaign.with_overrides(variant=args.variant, engine=args.engine, cases=args.cases,
+                                               seed=args.seed, stop_time=args.stop_time)
+        except CampaignError as exc:
+            return _fail(EXIT_USAGE, f"bad option: {exc}")
+        if args.scheduler is not None and args.workers is not None:
+            return _fail(EXIT_USAGE, "--workers and --scheduler exclude each other (the cluster has its own workers)")
+        if args.scheduler is not None:
+            check_scheduler(args.scheduler)
+        out, root = (Path(args.out), None) if args.out else (Path("results") / f"campaign-{campaign.name}",
+                                                             Path("results"))
+        with _campaign_bar(args.quiet, campaign.name) as progress:
+            result = sweep(campaign, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                           root=root, stop=stop, progress=progress,
+                           announce=None if args.quiet else lambda text: print(text, file=sys.stderr))
+    except CampaignError as exc:
+        return _fail(EXIT_USAGE, f"bad campaign: {exc}")
+    if not args.quiet:
+        from .sweep_report import text_report
+
+        print(text_report(result.document))
+        print(f"results in {out}/: {result.table.name}, campaign.json, reproducers/, plots")
+    return exit_status(result.document["counts"])
+
+
+@contextlib.contextmanager
+def _campaign_bar(quiet: bool, name: str):
+    """A ``progress(done, total, counts)`` callback drawing a bar of the cases done with the counts by outcome on
+    stderr; None with ``quiet``."""
+    if quiet:
+        yield None
+        return
+    from tqdm import tqdm
+
+    bars = []
+
+    def progress(done: int, total: int, counts: dict) -> None:
+        if not bars:
+            bars.append(tqdm(total=total, initial=done, desc=f"campaign {name}", unit="case", file=sys.stderr,
+                             leave=False))
+        bars[0].set_postfix_str(f"ok {counts['ok']}, violated {counts['violated']}, not settled "
+                                f"{counts['not settled']}, error {counts['error']}", refresh=False)
+        bars[0].update(done - bars[0].n)
+
+    try:
+        yield progress
+    finally:
+        for bar in bars:
+            bar.close()
 
 
 if __name__ == "__main__":

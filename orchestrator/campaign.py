@@ -1,0 +1,545 @@
+"""Campaign files: the distributions of a Monte-Carlo robustness campaign over a base scenario, validated on load.
+
+A campaign is a TOML file laid out like the scenario it starts from (``orchestrator/campaigns/default.toml``): the
+base scenario (a preset name, a scenario file relative to the campaign file, or the scenario's table itself), the
+variant(s), the engine, the number of cases, the seed, the stop time, when a case counts as settled, and for each
+varied field a distribution:
+
+* ``[initial]``: ``x``, ``y`` and either ``theta`` (the heading) or ``heading_error`` (e1(0) = theta_d(0) - theta0,
+  eq. (2)), each a number (fixed) or ``[lower, upper]`` (uniform);
+* ``[perturbations.<kind>]`` for ``constant``, ``sinusoid``, ``piecewise_random``: d1 and d2 each draw one of the
+  kinds given (equally likely) and its parameters; every range keeps -d_max <= d_i(t) <= d_max, the admissible set
+  of eq. (1) with correction 3;
+* ``[reference.<kind>]`` for ``figure_eight`` (``ax``, ``ay``, ``wx`` and ``wy`` or ``wy_over_wx``, ``cx``, ``cy``)
+  and ``circle`` (``radius``, ``speed`` = v_d, ``phase``, ``cx``, ``cy``, ``direction``): one kind per case.
+
+Sampling is a pure function of (seed, case index): case i draws from ``numpy.random.default_rng([seed, i])`` in a
+fixed order, so a rerun, a resumed campaign and one case run alone all see the same numbers.  Every invalid value
+raises ``CampaignError`` with one line naming the field and the rule (exit status 2 on the command line).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from fmu_src.design_document import VARIANTS
+from fmu_src.scenario import MAX_FILE_BYTES, Scenario, ScenarioError
+
+from .summary import SETTLING_THRESHOLDS
+
+ENGINES = ("in-process", "fmpy")
+#: most cases in one campaign (the default has 1,000)
+MAX_CASES = 1_000_000
+#: longest campaign name: it becomes part of ``results/campaign-<name>`` and of the reproducers' scenario names
+MAX_NAME_LENGTH = 40
+_NAME = re.compile(r"[A-Za-z0-9._-]+")
+_MAX_SEED = 2 ** 63 - 1
+PERTURBATION_KINDS = {
+    "constant": ("value",),
+    "sinusoid": ("offset", "amplitude", "frequency", "phase"),
+    "piecewise_random": ("range", "hold"),
+}
+REFERENCE_KINDS = {
+    "figure_eight": ("ax", "ay", "wx", "wy", "wy_over_wx", "cx", "cy"),
+    "circle": ("radius", "speed", "phase", "cx", "cy", "direction"),
+}
+#: the directions a circle may run in, and the sign of its omega
+DIRECTIONS = {"counter-clockwise": (1.0,), "clockwise": (-1.0,), "both": (1.0, -1.0)}
+_TOP = {"name", "description", "scenario", "variants", "engine", "cases", "seed", "stop_time", "case_timeout",
+        "criteria", "initial", "perturbations", "reference"}
+
+
+class CampaignError(ValueError):
+    """An invalid campaign file or value; one line naming the field (or the file) and the rule."""
+
+    def __init__(self, message: str):
+        super().__init__("".join(c if c.isprintable() else repr(c)[1:-1] for c in str(message)))
+
+
+def _number(path: str, value, integer: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise CampaignError(f"{path}: expected a number, got {value!r:.60}")
+    if not math.isfinite(value) or abs(value) > 1e9:
+        raise CampaignError(f"{path}: must be a finite number of magnitude at most 1e9, got {value!r:.60}")
+    if integer and int(value) != value:
+        raise CampaignError(f"{path}: must be an integer, got {value!r}")
+    return int(value) if integer else float(value)
+
+
+@dataclass(frozen=True)
+class Range:
+    """A campaign distribution of one real field: uniform on [low, high], or the fixed value low when low == high."""
+
+    low: float
+    high: float
+
+    @classmethod
+    def parse(cls, path: str, value) -> "Range":
+        if isinstance(value, list):
+            if len(value) != 2:
+                raise CampaignError(f"{path}: expected a number or [lower, upper], got a list of {len(value)}")
+            lo, hi = (_number(f"{path}[{i}]", v) for i, v in enumerate(value))
+            if not lo < hi:
+                raise CampaignError(f"{path}: the range is empty or inverted (lower {lo:g} must be < upper {hi:g}; "
+                                    "give a number for a fixed value)")
+            return cls(lo, hi)
+        x = _number(path, value)
+        return cls(x, x)
+
+    def draw(self, rng: np.random.Generator) -> float:
+        return self.low if self.low == self.high else float(rng.uniform(self.low, self.high))
+
+    def within(self, path: str, lo: float, hi: float, rule: str) -> None:
+        if self.low < lo or self.high > hi:
+            raise CampaignError(f"{path}: must lie in [{lo:g}, {hi:g}] ({rule}), got [{self.low:g}, {self.high:g}]")
+
+    def to_toml(self):
+        return self.low if self.low == self.high else [self.low, self.high]
+
+
+def _table(path: str, value, allowed) -> dict:
+    if not isinstance(value, dict):
+        raise CampaignError(f"{path}: expected a table, got {value!r:.60}")
+    unknown = [k for k in value if k not in allowed]
+    if unknown:
+        raise CampaignError(f"{path}: unknown key(s) {', '.join(map(repr, unknown))}; allowed: {', '.join(allowed)}")
+    return value
+
+
+def _ranges(path: str, table: dict, keys, required=()) -> dict[str, Range]:
+    missing = [k for k in required if k not in table]
+    if missing:
+        raise CampaignError(f"{path}: missing key(s) {', '.join(missing)}")
+    return {k: Range.parse(f"{path}.{k}", table[k]) for k in keys if k in table and k != "direction"}
+
+
+@dataclass(frozen=True)
+class Campaign:
+    """A validated campaign (see the module docstring); ``load`` reads one, ``with_overrides`` changes it."""
+
+    name: str
+    description: str
+    base: Scenario
+    variants: tuple[str, ...]
+    engine: str
+    cases: int
+    seed: int
+    stop_time: float
+    case_timeout: float
+    criteria: tuple[tuple[float, float], ...]
+    initial: dict
+    perturbations: dict
+    reference: dict
+
+    # ------------------------------------------------------------------------------------------- construction
+    @classmethod
+    def from_dict(cls, data: dict, folder: Path | None = None) -> "Campaign":
+        """Validate the TOML layout ``data``; a scenario file named in it is read relative to ``folder``."""
+        _table("campaign", data, _TOP)
+        missing = [k for k in ("name", "scenario", "cases", "seed") if k not in data]
+        if missing:
+            raise CampaignError(f"campaign: missing key(s) {', '.join(missing)}")
+        name = data["name"]
+        if not isinstance(name, str) or len(name) > MAX_NAME_LENGTH or not _NAME.fullmatch(name) or name in (".", ".."):
+            raise CampaignError(f"name: must be 1 to {MAX_NAME_LENGTH} letters, digits, '-', '_' or '.' (not '.' or "
+                                f"'..'), as it names the output folder results/campaign-<name>, got {name!r:.60}")
+        description = data.get("description", "")
+        if not isinstance(description, str):
+            raise CampaignError(f"description: expected a string, got {description!r:.60}")
+        base = _base_scenario(data["scenario"], folder)
+        variants = data.get("variants", ["corrected"])
+        if (not isinstance(variants, list) or not variants or any(v not in VARIANTS for v in variants)
+                or len(set(variants)) != len(variants)):
+            raise CampaignError(f"variants: expected a list of distinct variants among {', '.join(VARIANTS)}, "
+                                f"got {variants!r:.80}")
+        engine = data.get("engine", "in-process")
+        if engine not in ENGINES:
+            raise CampaignError(f"engine: must be one of {', '.join(ENGINES)}, got {engine!r:.60}")
+        cases = _number("cases", data["cases"], integer=True)
+        if not 1 <= cases <= MAX_CASES:
+            raise CampaignError(f"cases: must lie in [1, {MAX_CASES}], got {cases}")
+        seed = data["seed"]
+        if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= _MAX_SEED:
+            raise CampaignError(f"seed: must be an integer in [0, 2**63), got {seed!r:.60}")
+        stop_time = _number("stop_time", data.get("stop_time", base.stop_time))
+        try:
+            base = base.replace(stop_time=stop_time)
+        except ScenarioError as exc:
+            raise CampaignError(f"stop_time: {exc}") from None
+        timeout = _number("case_timeout", data.get("case_timeout", 600.0))
+        if not timeout > 0:
+            raise CampaignError(f"case_timeout: must be > 0 [s], got {timeout:g}")
+        criteria = _criteria(data.get("criteria", {}))
+        initial = _initial(data.get("initial", {}), base)
+        perturbations = _perturbations(data.get("perturbations", {}), base.d_max)
+        reference = _reference(data.get("reference", {}), base)
+        return cls(name=name, description=description, base=base, variants=tuple(variants), engine=engine,
+                   cases=cases, seed=seed, stop_time=stop_time, case_timeout=timeout, criteria=criteria,
+                   initial=initial, perturbations=perturbations, reference=reference)
+
+    def with_overrides(self, variant: str | None = None, engine: str | None = None, cases: int | None = None,
+                       seed: int | None = None, stop_time: float | None = None) -> "Campaign":
+        """The campaign with the command line's overrides applied, validated by the same rules."""
+        data = self.to_dict()
+        for key, value in (("variants", None if variant is None else [variant]), ("engine", engine),
+                           ("cases", cases), ("seed", seed), ("stop_time", stop_time)):
+            if value is not None:
+                data[key] = value
+        return Campaign.from_dict(data)
+
+    def to_dict(self) -> dict:
+        """The TOML layout, self-contained (the base scenario as a table): ``from_dict`` gives the campaign back."""
+        def ranges(table: dict) -> dict:
+            return {k: (v.to_toml() if isinstance(v, Range) else v) for k, v in table.items()}
+
+        return {
+            "name": self.name, "description": self.description, "variants": list(self.variants),
+            "engine": self.engine, "cases": self.cases, "seed": self.seed, "stop_time": self.stop_time,
+            "case_timeout": self.case_timeout,
+            "criteria": {"settling": [{"threshold": thr, "by": by} for thr, by in self.criteria]},
+            "initial": ranges(self.initial),
+            "perturbations": {kind: ranges(t) for kind, t in self.perturbations.items()},
+            "reference": {kind: ranges(t) for kind, t in self.reference.items()},
+            "scenario": self.base.to_dict(),
+        }
+
+    # ------------------------------------------------------------------------------------------- sampling
+    def sample(self, index: int) -> dict:
+        """The sampled fields of case ``index``: ``pose`` [x0, y0, theta0], ``d1``, ``d2`` (perturbation tables)
+        and ``reference`` (a reference table), a pure function of (seed, index).
+
+        Draw order: x0, y0, the reference, the heading (or e1(0), which needs the reference's theta_d(0)), d1, d2.
+        """
+        if not 0 <= index < self.cases:
+            raise IndexError(f"case {index} outside [0, {self.cases})")
+        rng = np.random.default_rng([self.seed, index])
+        ini = self.initial
+        x0, y0 = ini["x"].draw(rng), ini["y"].draw(rng)
+        reference = self._reference(rng)
+        if "theta" in ini:
+            theta0 = ini["theta"].draw(rng)
+        else:
+            theta0 = _reference_heading(reference) - ini["heading_error"].draw(rng)
+        d1, d2 = self._perturbation(rng), self._perturbation(rng)
+        return {"pose": [x0, y0, theta0], "d1": d1, "d2": d2, "reference": reference}
+
+    def scenario_dict(self, index: int) -> dict:
+        """The scenario of case ``index`` in the TOML layout (``Scenario.from_dict`` validates it)."""
+        s = self.sample(index)
+        data = self.base.to_dict()
+        data["name"] = case_name(self.name, index)
+        data["description"] = f"case {index} of campaign {self.name} (seed {self.seed})"
+        data["initial"]["pose"] = s["pose"]
+        data["perturbations"]["d1"], data["perturbations"]["d2"] = s["d1"], s["d2"]
+        data["reference"] = s["reference"]
+        return data
+
+    def _perturbation(self, rng: np.random.Generator) -> dict:
+        kinds = [k for k in PERTURBATION_KINDS if k in self.perturbations]
+        kind = kinds[int(rng.integers(len(kinds)))] if len(kinds) > 1 else kinds[0]
+        p = self.perturbations[kind]
+        if kind == "constant":
+            return {"kind": kind, "value": p["value"].draw(rng)}
+        if kind == "sinusoid":
+            offset = p["offset"].draw(rng)
+            room = self.base.d_max - abs(offset)
+            amplitude = Range(p["amplitude"].low, min(p["amplitude"].high, room)).draw(rng)
+            return {"kind": kind, "offset": offset, "amplitude": amplitude, "frequency": p["frequency"].draw(rng),
+                    "phase": p["phase"].draw(rng)}
+        low, high = sorted((p["range"].draw(rng), p["range"].draw(rng)))
+        return {"kind": kind, "low": low, "high": high, "hold": p["hold"].draw(rng),
+                "seed": int(rng.integers(0, 2 ** 63 - 1))}
+
+    def _reference(self, rng: np.random.Generator) -> dict:
+        kinds = [k for k in REFERENCE_KINDS if k in self.reference]
+        kind = kinds[int(rng.integers(len(kinds)))] if len(kinds) > 1 else kinds[0]
+        r = self.reference[kind]
+        if kind == "figure_eight":
+            wx = r["wx"].draw(rng)
+            wy = r["wy"].draw(rng) if "wy" in r else wx * r["wy_over_wx"].draw(rng)
+            return {"kind": kind, "ax": r["ax"].draw(rng), "ay": r["ay"].draw(rng), "wx": wx, "wy": wy,
+                    "cx": r["cx"].draw(rng), "cy": r["cy"].draw(rng)}
+        radius, speed = r["radius"].draw(rng), r["speed"].draw(rng)
+        signs = DIRECTIONS[r["direction"]]
+        sign = signs[int(rng.integers(len(signs)))] if len(signs) > 1 else signs[0]
+        return {"kind": kind, "radius": radius, "omega": sign * speed / radius, "phase": r["phase"].draw(rng),
+                "cx": r["cx"].draw(rng), "cy": r["cy"].draw(rng)}
+
+    def parameter_columns(self) -> list[str]:
+        """The names of the sampled parameters in a row of ``cases.parquet``, in order (see ``parameters``)."""
+        cols = ["x0", "y0", "theta0"]
+        for d in ("d1", "d2"):
+            cols += [f"{d}.kind", f"{d}.value", f"{d}.offset", f"{d}.amplitude", f"{d}.frequency", f"{d}.phase",
+                     f"{d}.low", f"{d}.high", f"{d}.hold", f"{d}.seed"]
+        return cols + ["reference.kind", "reference.ax", "reference.ay", "reference.wx", "reference.wy",
+                       "reference.radius", "reference.omega", "reference.phase", "reference.cx", "reference.cy"]
+
+    def parameters(self, index: int) -> dict:
+        """The sampled parameters of case ``index`` as one flat row (None where a kind has no such field)."""
+        s = self.sample(index)
+        row = dict.fromkeys(self.parameter_columns())
+        row["x0"], row["y0"], row["theta0"] = s["pose"]
+        for d in ("d1", "d2"):
+            row.update({f"{d}.{k}": v for k, v in s[d].items()})
+        row.update({f"reference.{k}": v for k, v in s["reference"].items()})
+        return row
+
+
+def case_name(campaign: str, index: int) -> str:
+    """The scenario name of a campaign's case (at most 40 + 11 characters, inside the scenario name rule)."""
+    return f"{campaign}-case-{index:06d}" if campaign else f"case-{index:06d}"
+
+
+def _reference_heading(table: dict) -> float:
+    """theta_d(0) of the reference ``table`` (eq. (3): the heading of p'(0))."""
+    from fmu_src.reference import reference_from_dict
+
+    try:
+        return reference_from_dict(table).sample(0.0).theta
+    except ValueError as exc:
+        raise CampaignError(f"reference: {exc}") from None
+
+
+def _base_scenario(value, folder: Path | None) -> Scenario:
+    """The base scenario: a table, a scenario file (relative to ``folder``) or a preset name."""
+    try:
+        if isinstance(value, dict):
+            return Scenario.from_dict(value)
+        if not isinstance(value, str) or not value:
+            raise CampaignError(f"scenario: expected a preset name, a scenario file or a table, got {value!r:.60}")
+        if value.endswith(".toml") or "/" in value:
+            path = Path(value)
+            return Scenario.from_toml(folder / path if folder is not None and not path.is_absolute() else path)
+        return Scenario.load(value)
+    except ScenarioError as exc:
+        raise CampaignError(f"scenario: {exc}") from None
+
+
+def _criteria(table) -> tuple[tuple[float, float], ...]:
+    _table("criteria", table, ("settling",))
+    rows = table.get("settling", [])
+    if not isinstance(rows, list):
+        raise CampaignError(f"criteria.settling: expected a list of {{ threshold = ..., by = ... }}, got {rows!r:.60}")
+    out = []
+    for i, row in enumerate(rows):
+        path = f"criteria.settling[{i}]"
+        _table(path, row, ("threshold", "by"))
+        if set(row) != {"threshold", "by"}:
+            raise CampaignError(f"{path}: needs both threshold and by")
+        thr, by = _number(f"{path}.threshold", row["threshold"]), _number(f"{path}.by", row["by"])
+        if thr not in SETTLING_THRESHOLDS:
+            raise CampaignError(f"{path}.threshold: must be one of the summary's settling thresholds "
+                                f"{', '.join(f'{t:g}' for t in SETTLING_THRESHOLDS)}, got {thr:g}")
+        if not by > 0:
+            raise CampaignError(f"{path}.by: must be > 0 [s], got {by:g}")
+        out.append((thr, by))
+    if len({thr for thr, _ in out}) != len(out):
+        raise CampaignError("criteria.settling: each threshold at most once")
+    return tuple(out)
+
+
+def _initial(table, base: Scenario) -> dict:
+    _table("initial", table, ("x", "y", "theta", "heading_error"))
+    if ("theta" in table) == ("heading_error" in table):
+        raise CampaignError("initial: give exactly one of theta (the heading) and heading_error (e1(0))")
+    out = _ranges("initial", table, ("x", "y", "theta", "heading_error"), required=("x", "y"))
+    out["x"].within("initial.x", *base.x_set, "the workspace")
+    out["y"].within("initial.y", *base.y_set, "the workspace")
+    return out
+
+
+def _perturbations(table, d_max: float) -> dict:
+    _table("perturbations", table, PERTURBATION_KINDS)
+    if not table:
+        raise CampaignError(f"perturbations: give at least one of {', '.join(PERTURBATION_KINDS)}")
+    out = {}
+    rule = f"|d_i| <= d_max = {d_max:g}"
+    for kind, keys in PERTURBATION_KINDS.items():
+        if kind not in table:
+            continue
+        path = f"perturbations.{kind}"
+        raw = dict(_table(path, table[kind], keys))
+        if kind == "sinusoid":
+            raw.setdefault("phase", 0.0)
+        t = _ranges(path, raw, keys, required=keys)
+        if kind == "constant":
+            t["value"].within(f"{path}.value", -d_max, d_max, rule)
+        elif kind == "sinusoid":
+            t["offset"].within(f"{path}.offset", -d_max, d_max, rule)
+            room = d_max - max(abs(t["offset"].low), abs(t["offset"].high))
+            t["amplitude"].within(f"{path}.amplitude", 0.0, math.inf, "an amplitude")
+            if t["amplitude"].low > room:
+                raise CampaignError(f"{path}.amplitude: its lower end {t['amplitude'].low:g} exceeds d_max - |offset| "
+                                    f"= {room:g} at the ends of the offset range ({rule}); each case draws its "
+                                    "amplitude up to d_max - |offset|")
+            t["frequency"].within(f"{path}.frequency", 0.0, 1e3, "[rad/s]")
+        else:
+            t["range"].within(f"{path}.range", -d_max, d_max, rule)
+            if not t["hold"].low > 0:
+                raise CampaignError(f"{path}.hold: must be > 0 [s], got {t['hold'].low:g}")
+        out[kind] = t
+    return out
+
+
+def _reference(table, base: Scenario) -> dict:
+    _table("reference", table, REFERENCE_KINDS)
+    if not table:
+        raise CampaignError(f"reference: give at least one of {', '.join(REFERENCE_KINDS)}")
+    half_x = min(-base.x_set[0], base.x_set[1])
+    half_y = min(-base.y_set[0], base.y_set[1])
+    out = {}
+    for kind, keys in REFERENCE_KINDS.items():
+        if kind not in table:
+            continue
+        path = f"reference.{kind}"
+        raw = dict(_table(path, table[kind], keys))
+        raw.setdefault("cx", 0.0)
+        raw.setdefault("cy", 0.0)
+        if kind == "figure_eight":
+            if ("wy" in raw) == ("wy_over_wx" in raw):
+                raise CampaignError(f"{path}: give exactly one of wy and wy_over_wx")
+            t = _ranges(path, raw, keys, required=("ax", "ay", "wx"))
+            for k in ("ax", "ay"):
+                t[k].within(f"{path}.{k}", 0.0, 1e9, "an amplitude >= 0")
+            if not t["wx"].low > 0:
+                raise CampaignError(f"{path}.wx: must be > 0 [rad/s], got {t['wx'].low:g}")
+            reach = {"x": t["ax"].high + max(abs(t["cx"].low), abs(t["cx"].high)),
+                     "y": t["ay"].high + max(abs(t["cy"].low), abs(t["cy"].high))}
+        else:
+            direction = raw.pop("direction", "both")
+            if direction not in DIRECTIONS:
+                raise CampaignError(f"{path}.direction: must be one of {', '.join(DIRECTIONS)}, got {direction!r:.60}")
+            raw.setdefault("phase", 0.0)
+            t = _ranges(path, raw, keys, required=("radius", "speed"))
+            for k in ("radius", "speed"):
+                if not t[k].low > 0:
+                    raise CampaignError(f"{path}.{k}: must be > 0 so that v_d > 0, got {t[k].low:g}")
+            t["direction"] = direction
+            reach = {"x": t["radius"].high + max(abs(t["cx"].low), abs(t["cx"].high)),
+                     "y": t["radius"].high + max(abs(t["cy"].low), abs(t["cy"].high))}
+        if not (reach["x"] < half_x and reach["y"] < half_y):
+            raise CampaignError(f"{path}: the reference can reach |x_d| = {reach['x']:g}, |y_d| = {reach['y']:g}, "
+                                f"which does not fit inside the workspace (|x| < {half_x:g}, |y| < {half_y:g})")
+        out[kind] = t
+    return out
+
+
+# ----------------------------------------------------------------------------------------------- files
+def _read(path: Path) -> dict:
+    try:
+        if path.is_dir():
+            raise CampaignError(f"{path}: is a directory, not a campaign file")
+        if not path.is_file():
+            raise CampaignError(f"campaign file not found: {path}")
+        with path.open("rb") as f:
+            raw = f.read(MAX_FILE_BYTES + 1)
+    except CampaignError:
+        raise
+    except (OSError, ValueError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise CampaignError(f"{str(path)!r:.80}: cannot be read as a campaign file ({reason})") from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise CampaignError(f"{path}: is larger than {MAX_FILE_BYTES} bytes, too large for a campaign file")
+    try:
+        return tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise CampaignError(f"{path}: is not UTF-8 text (offset {exc.start}), as TOML requires") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise CampaignError(f"{path}: not valid TOML ({exc})") from None
+    except (ValueError, RecursionError):
+        raise CampaignError(f"{path}: cannot be read as TOML (an integer too long or tables nested too deeply)") from None
+
+
+def preset_names() -> list[str]:
+    """The campaigns shipped in ``orchestrator/campaigns`` (``default``)."""
+    folder = resources.files(__package__).joinpath("campaigns")
+    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+def load(name_or_path: str | Path) -> Campaign:
+    """A campaign shipped with the package (``default``) or a campaign TOML file (a path ending in .toml, holding
+    a '/' or existing); a scenario file it names is read relative to the campaign file's folder."""
+    text = str(name_or_path)
+    if not (text.endswith(".toml") or "/" in text or Path(text).exists()):
+        if text not in preset_names():
+            raise CampaignError(f"unknown campaign {text!r:.60}; give a campaign TOML file or one of "
+                                f"{', '.join(preset_names())}")
+        data = tomllib.loads(resources.files(__package__).joinpath(f"campaigns/{text}.toml").read_text())
+        return Campaign.from_dict(data)
+    path = Path(text)
+    return Campaign.from_dict(_read(path), path.parent)
+
+
+# ----------------------------------------------------------------------------------------------- TOML writer
+_BARE = re.compile(r"[A-Za-z0-9_-]+")
+
+
+def _key(k: str) -> str:
+    return k if _BARE.fullmatch(k) else _string(k)
+
+
+def _string(s: str) -> str:
+    """A TOML basic string: quote, backslash and the control characters escaped (TOML 1.0, section String)."""
+    out = []
+    for c in s:
+        if c in '"\\':
+            out.append("\\" + c)
+        elif c == "\n":
+            out.append("\\n")
+        elif c == "\t":
+            out.append("\\t")
+        elif ord(c) < 0x20 or ord(c) == 0x7F:
+            out.append(f"\\u{ord(c):04X}")
+        else:
+            out.append(c)
+    return '"' + "".join(out) + '"'
+
+
+def _value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return _string(v)
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            raise ValueError(f"TOML value must be finite, got {v!r}")
+        return repr(v)
+    if isinstance(v, list):
+        return "[" + ", ".join(_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{_key(k)} = {_value(x)}" for k, x in v.items()) + " }"
+    raise TypeError(f"no TOML form for {type(v).__name__}")
+
+
+def toml_text(data: dict, header: str = "") -> str:
+    """``data`` as TOML: plain values first, then one ``[table]`` per nested table (dotted headers), tables inside
+    tables of perturbation and reference profiles written inline; ``tomllib.loads`` gives ``data`` back."""
+    lines = [f"# {line}" if line else "#" for line in header.splitlines()]
+
+    def table(prefix: str, t: dict) -> None:
+        plain = {k: v for k, v in t.items() if not _is_section(prefix, k, v)}
+        if prefix and (plain or len(plain) == len(t)):  # a table of tables only needs no header of its own
+            lines.append(f"\n[{prefix}]")
+        lines.extend(f"{_key(k)} = {_value(v)}" for k, v in plain.items())
+        for k, v in t.items():
+            if k not in plain:
+                table(f"{prefix}.{_key(k)}" if prefix else _key(k), v)
+
+    table("", data)
+    return "\n".join(lines).lstrip("\n") + "\n"
+
+
+def _is_section(prefix: str, key: str, value) -> bool:
+    """Nested tables become sections, except a scenario's profiles (d1, d2, reference's own fields) kept inline."""
+    return isinstance(value, dict) and not (prefix.endswith("perturbations") and key in ("d1", "d2"))
+
+
