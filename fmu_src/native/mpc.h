@@ -22,7 +22,8 @@ extern "C" {
 #define UNICYCLE_MPC_OK 0
 #define UNICYCLE_MPC_FAILED 1        /* the solver did not converge (or an error / non-finite result) */
 #define UNICYCLE_MPC_ITERATION_CAP 2 /* the iteration cap was reached */
-#define UNICYCLE_MPC_NO_MPC 3        /* the variant has no MPC (e.g. empty E_f) or m is NULL */
+#define UNICYCLE_MPC_TIME_BUDGET 3   /* converged, but slower than the design's wall-clock budget (mpc.time_budget) */
+#define UNICYCLE_MPC_NO_MPC 4        /* the variant has no MPC (e.g. empty E_f), or m, p, w or lam is NULL */
 
 typedef struct UnicycleMPC UnicycleMPC;
 
@@ -39,9 +40,13 @@ void unicycle_mpc_free(UnicycleMPC *m);
 void unicycle_mpc_reset_warm_start(int variant, double *w, double *lam_x, double *lam_g);
 
 /* one solve at parameter p, warm-started from (w, lam_x, lam_g); on success (return 0) they hold the solution,
- * on failure (return > 0: 1 failed, 2 iteration cap, 3 no MPC) they are unchanged.  Same success rule as the
- * Python sqp path (fmu_src.mpc). */
+ * on failure (return > 0: UNICYCLE_MPC_FAILED, _ITERATION_CAP, _TIME_BUDGET, _NO_MPC) they are unchanged (the
+ * Python law then resets its warm start).  Same success rule as the Python sqp path (fmu_src.mpc): converged
+ * before the iteration cap, every number of w, lam_x, lam_g finite, and within the time budget if there is one. */
 int unicycle_mpc_solve(UnicycleMPC *m, const double *p, double *w, double *lam_x, double *lam_g);
+
+/* wall-clock time of the last unicycle_mpc_solve of m, in s (0 before the first, or for m NULL) */
+double unicycle_mpc_last_solve_time(const UnicycleMPC *m);
 
 #ifdef __cplusplus
 }
