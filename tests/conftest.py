@@ -87,8 +87,10 @@ def product_fmu_dir(tmp_path_factory, scenario) -> Path:
 
 @pytest.fixture(scope="session")
 def fmus(product_fmu_dir) -> dict[str, Path]:
-    """The three FMUs of the paper scenario (variant corrected)."""
-    return {p.stem: p for p in sorted(product_fmu_dir.glob("*.fmu"))}
+    """The three FMUs of the paper scenario (variant corrected); the container FMU beside them is not one."""
+    from fmu_src.fmi.package import MODELS
+
+    return {name: product_fmu_dir / f"{name}.fmu" for name in sorted(MODELS)}
 
 
 @pytest.fixture(scope="session")

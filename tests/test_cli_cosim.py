@@ -19,6 +19,7 @@ import pytest
 from fmu_src.fmi.package import STAMP, build_all, ensure_built, fmu_digests, is_current
 from fmu_src.outputs import MARKER
 from fmu_src.scenario import Scenario
+from fmu_src.systems.write import FILES as SYSTEM_FILES
 from orchestrator import cli
 
 EXE = Path(sys.executable).parent / "unicycle-cosim"
@@ -323,7 +324,7 @@ def test_stale_fmu_folder_of_the_tool_is_rebuilt_in_one_swap(capsys, built, pape
                         "--quiet")
     assert code in (0, 3), err
     assert is_current(paper, VIOLATING, d)
-    assert sorted(p.name for p in d.iterdir()) == sorted([MARKER, STAMP, *NAMES])
+    assert sorted(p.name for p in d.iterdir()) == sorted([MARKER, STAMP, *NAMES, *SYSTEM_FILES])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["fmus", "res"]
 
 

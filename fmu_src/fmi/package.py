@@ -5,7 +5,10 @@ parameter picks one, the requested variant being its start value), sets each FMU
 the scenario and writes ``build-stamp.json`` beside the FMUs: the sources' digest, the scenario, the variant,
 ``allow_unverified`` and the SHA-256 of each FMU file.  ``ensure_built`` rebuilds only when the stamp does not match
 the current sources, scenario, variant and ``allow_unverified``, or an FMU file is not the one built (missing,
-corrupt, swapped).
+corrupt, swapped).  Beside the FMUs it writes the loop's system files (``fmu_src.systems``: ``UnicycleLoop.ssp``,
+``OspSystemStructure.xml``, the container ``UnicycleLoop.fmu``), each validated (``SystemFileError`` refuses the
+build); the stamp records their SHA-256 too (``system_files``), so a changed one makes the folder stale (a missing
+one does not: ``run`` needs only the FMUs).
 
 Since the ``variant`` parameter can select any of the three designs, a variant whose LMI check fails refuses the
 build (``VerificationError``) whether or not it was requested, unless ``allow_unverified``; the design JSONs in the
@@ -24,6 +27,7 @@ from pathlib import Path
 from fmu_src.design import VARIANTS, DesignError, design
 from fmu_src.outputs import Staged, Stop
 from fmu_src.scenario import Scenario
+from fmu_src.systems.write import FILES as SYSTEM_FILES, write_system_files
 
 from .build import build_fmu
 
@@ -53,9 +57,16 @@ def fmu_digests(out_dir: str | Path) -> dict[str, str]:
     return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in fmu_paths(out_dir).values() if p.is_file()}
 
 
-def _stamp(scenario: Scenario, variant: str, allow_unverified: bool, fmus: dict[str, str]) -> dict:
+def system_digests(out_dir: str | Path) -> dict[str, str]:
+    """SHA-256 of each system file (``fmu_src.systems``: SSP, OSP, container FMU) present in ``out_dir``."""
+    files = [Path(out_dir) / name for name in SYSTEM_FILES]
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in files if p.is_file()}
+
+
+def _stamp(scenario: Scenario, variant: str, allow_unverified: bool, fmus: dict[str, str],
+           systems: dict[str, str]) -> dict:
     return {"sources": _source_digest(), "scenario": scenario.to_dict(), "variant": variant,
-            "allow_unverified": allow_unverified, "fmus": fmus}
+            "allow_unverified": allow_unverified, "fmus": fmus, "system_files": systems}
 
 
 def start_values(scenario: Scenario, variant: str) -> dict[str, dict]:
@@ -109,7 +120,8 @@ def build_all(scenario: Scenario, variant: str, out_dir: str | Path, allow_unver
                 resources.update(designs)
             names.append(build_fmu(script, tmp, resources=resources, start_values=starts[name]).name)
         stop.check("while building the FMUs")
-        stamp = _stamp(scenario, variant, allow_unverified, fmu_digests(tmp))
+        write_system_files(tmp, scenario)  # UnicycleLoop.ssp, OspSystemStructure.xml, UnicycleLoop.fmu, validated
+        stamp = _stamp(scenario, variant, allow_unverified, fmu_digests(tmp), system_digests(tmp))
         (tmp / STAMP).write_text(json.dumps(stamp, indent=1, sort_keys=True) + "\n")
     return [Path(out_dir) / n for n in names]
 
@@ -124,11 +136,14 @@ def is_current(scenario: Scenario, variant: str, out_dir: str | Path, allow_unve
     out = Path(out_dir)
     try:
         recorded = json.loads((out / STAMP).read_text())
-        digests = fmu_digests(out)
+        digests, systems = fmu_digests(out), system_digests(out)
     except (OSError, ValueError):  # no stamp, a folder that cannot be read, a stamp that is not JSON
         return False
+    vouched = recorded.get("system_files") if isinstance(recorded, dict) else None
+    if not isinstance(vouched, dict) or any(vouched.get(name) != d for name, d in systems.items()):
+        return False  # a system file that is not the one built (``run`` needs none of them: a missing one is no cause)
     return (len(digests) == len(MODELS)
-            and recorded == json.loads(json.dumps(_stamp(scenario, variant, allow_unverified, digests))))
+            and recorded == json.loads(json.dumps(_stamp(scenario, variant, allow_unverified, digests, vouched))))
 
 
 def ensure_built(scenario: Scenario, variant: str, out_dir: str | Path, allow_unverified: bool = False,
