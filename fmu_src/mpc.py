@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-SOLVERS = ("ipopt", "sqp")
+from .design_document import MPC_SOLVERS as SOLVERS
 
 _IPOPT = {
     "ipopt.print_level": 0,

@@ -18,6 +18,7 @@ from pathlib import Path
 
 from plant_model.perturbations import Perturbation, check_admissible, perturbation_from_dict
 
+from .design_document import MPC_SOLVERS
 from .reference import reference_from_dict
 
 MAX_HORIZON = 50
@@ -29,10 +30,6 @@ MAX_SAMPLES = 10_000_000
 
 MAX_MAGNITUDE = 1e9
 """Largest magnitude of any real-valued field, so that products of a few fields stay far inside the float range."""
-
-MPC_SOLVERS = ("ipopt", "sqp")
-"""The MPC's NLP solvers (``mpc.solver``; ``fmu_src.mpc.SOLVERS``): casadi's IPOPT, or its sqpmethod with the qrqp
-QP solver (the one the native controller FMU runs as generated C)."""
 
 DEFAULT_MPC_SOLVER = "ipopt"
 """``mpc.solver`` when the scenario does not name one."""

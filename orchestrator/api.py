@@ -91,15 +91,17 @@ class Result:
         self.files = sorted(p.name for p in folder.iterdir())
 
 
-def resolve_scenario(scenario) -> Scenario:
-    """A ``Scenario``, a preset name or a TOML path."""
-    return scenario if isinstance(scenario, Scenario) else Scenario.load(scenario)
+def resolve_scenario(scenario, mpc_solver: str | None = None) -> Scenario:
+    """A ``Scenario``, a preset name or a TOML path; ``mpc_solver`` ("ipopt" or "sqp") overrides its [mpc] solver
+    (``ScenarioError`` for another value)."""
+    sc = scenario if isinstance(scenario, Scenario) else Scenario.load(scenario)
+    return sc if mpc_solver is None else sc.replace(mpc={"solver": mpc_solver})
 
 
 def run(scenario="paper", variant: str = DEFAULT_VARIANT, engine: str = "fmpy", master: str = "gauss-seidel",
         stop_time: float | None = None, step: float | None = None, fmu_dir: str | Path | None = None,
         progress=None, allow_unverified: bool = False, stop: Stop | None = None,
-        scratch_beside: str | Path | None = None, kind: str = "python") -> Result:
+        scratch_beside: str | Path | None = None, kind: str = "python", mpc_solver: str | None = None) -> Result:
     """Run the closed loop and summarise it.
 
     Parameters
@@ -121,6 +123,7 @@ def run(scenario="paper", variant: str = DEFAULT_VARIANT, engine: str = "fmpy", 
         run (default: in the system's temporary folder; see ``fmu_src.outputs.scratch``).
     kind : "python" (default: the pythonfmu FMUs) or "native" (the C FMUs, no Python at run time), fmpy engine
         only; recorded as ``fmu_kind`` in the summary (absent for an in-process run, which runs no FMU).
+    mpc_solver : "ipopt" or "sqp": overrides the scenario's [mpc] solver (default: the scenario's).
 
     Raises
     ------
@@ -131,7 +134,7 @@ def run(scenario="paper", variant: str = DEFAULT_VARIANT, engine: str = "fmpy", 
     fmu_src.outputs.Interrupted
         ``stop`` was requested.
     """
-    sc = resolve_scenario(scenario)
+    sc = resolve_scenario(scenario, mpc_solver)
     if engine not in ENGINES:
         raise UsageError(f"engine must be one of {', '.join(ENGINES)}, got {engine!r}")
     if master not in MASTERS:

@@ -41,7 +41,7 @@ import time
 import warnings
 from pathlib import Path
 
-from fmu_src.design_document import DEFAULT_VARIANT, VARIANTS
+from fmu_src.design_document import DEFAULT_VARIANT, MPC_SOLVERS, VARIANTS
 from fmu_src.outputs import Interrupted, Staged, Stop
 
 from . import FMU_KINDS, MASTERS
@@ -119,6 +119,8 @@ def _simulation_bar(quiet: bool, desc: str):
 def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", default="paper", help="preset name or TOML file (default: paper)")
     p.add_argument("--variant", default=DEFAULT_VARIANT, choices=VARIANTS, help="controller variant")
+    p.add_argument("--mpc-solver", choices=MPC_SOLVERS, help="the MPC's NLP solver, overriding the scenario's "
+                   "[mpc] solver")
     p.add_argument("--quiet", action="store_true", help="no progress, no text summary")
     p.add_argument("--allow-unverified", action="store_true",
                    help="use a design whose a-posteriori LMI check failed (recorded in the design JSON)")
@@ -236,7 +238,7 @@ def _design(args, stop: Stop) -> int:
 
     from .api import resolve_scenario
 
-    sc = resolve_scenario(args.scenario)
+    sc = resolve_scenario(args.scenario, args.mpc_solver)
     out, root = _target(args, sc, "design.json")
     with Staged(out, "design file", root=root, file=True, force=args.force) as tmp:
         with warnings.catch_warnings(record=True) as caught:
@@ -259,7 +261,7 @@ def _build(args, stop: Stop) -> int:
 
     from .api import resolve_scenario
 
-    sc = resolve_scenario(args.scenario)
+    sc = resolve_scenario(args.scenario, args.mpc_solver)
     Staged(args.out_dir, "FMU folder").check()  # a refusal comes before the step line
     with _step(args.quiet, f"building the FMUs into {args.out_dir}/"):
         paths = build_all(sc, args.variant, Path(args.out_dir), allow_unverified=args.allow_unverified, stop=stop)
@@ -273,7 +275,7 @@ def _run(args, stop: Stop) -> int:
 
     from .api import UsageError, horizon, resolve_scenario, run
 
-    sc = resolve_scenario(args.scenario)
+    sc = resolve_scenario(args.scenario, args.mpc_solver)
     if args.in_process and args.kind != "python":
         raise UsageError(f"--kind {args.kind} needs the FMUs: it cannot be combined with --in-process")
     out, root = _target(args, sc)
