@@ -3,13 +3,17 @@
 A reference is given by its position as a function of time; v_d = ||p'||, w_d = (x'y'' - y'x'')/||p'||^2 and
 theta_d is the heading of p', continuous (unwrapped, theta_d = theta_d(0) + integral of w_d) as in Section V.
 The bounds the design uses (v_d min/max, max |w_d|) are the extrema of these signals over [0, horizon], located
-between grid points from their analytic derivatives (``extrema``).
+between grid points from their analytic derivatives (``extrema``).  Kinds: the paper's figure-eight, a circle and a
+table of waypoints (t, x, y) interpolated by C2 cubic splines (``Table``).
 """
 
 from __future__ import annotations
 
+import csv
+import io
 import math
 import reprlib
+from bisect import bisect_right
 from dataclasses import dataclass
 
 import numpy as np
@@ -161,12 +165,19 @@ class _Reference:
             x, y, *_ = self._derivatives(np.asarray(t, dtype=float), np)
         return x, y
 
+    #: the reference is defined on [0, end_time] (all t for the analytic kinds)
+    end_time = math.inf
+
+    def _bounds_grid(self, horizon: float, dt: float) -> np.ndarray:
+        """The grid of ``extrema`` and ``bounds`` over [0, horizon]."""
+        return _grid(horizon, dt)
+
     def extrema(self, horizon: float, dt: float = 1e-3) -> dict[str, Extremum]:
         """v_d min, v_d max and max |w_d| over [0, horizon], from a grid of step <= dt refined between grid points.
 
         max |w_d| is inf if v_d reaches 0 on the grid (w_d is undefined there).
         """
-        return self._extrema(_grid(horizon, dt))
+        return self._extrema(self._bounds_grid(horizon, dt))
 
     def _extrema(self, t: np.ndarray) -> dict[str, Extremum]:
         v, dv, w, dw = self.kinematics(t)
@@ -193,7 +204,7 @@ class _Reference:
     def bounds(self, horizon: float, dt: float = 1e-3) -> dict:
         """v_d min/max and max |w_d| over [0, horizon] with where they occur (earliest of ties), see ``extrema``;
         and max |x_d|, |y_d| on the grid."""
-        t = _grid(horizon, dt)
+        t = self._bounds_grid(horizon, dt)
         ext = self._extrema(t)
         x, y = self.positions(t)
         return {
@@ -252,7 +263,240 @@ class Circle(_Reference):
                 "cx": self.cx, "cy": self.cy}
 
 
-_KINDS = {"figure_eight": FigureEight, "circle": Circle}
+MAX_WAYPOINTS = 10_000
+"""Most waypoints of a table reference: a 10,000-line waypoint CSV is about 0.4 MB (under the scenario file limit)
+and its splines are checked in well under a second."""
+
+#: fewest waypoints: two make a straight line; a periodic table ends on its first point, so four give three corners
+MIN_WAYPOINTS = {False: 2, True: 4}
+#: v_d at or below this fraction of v_d,max is a stop (the scenario applies the same rule to every kind)
+_STOP = 1e-6
+#: a table is checked at construction on this many points per spline piece (plus each piece's two ends)
+_PIECE_POINTS = 32
+#: a table that is not periodic is evaluated up to this fraction of its span beyond its end (hosts add step sizes)
+_END_TOL = 1e-9
+#: the columns of a waypoint table, in order
+COLUMNS = ("t", "x", "y")
+
+
+@dataclass
+class Table(_Reference):
+    """x_d(t), y_d(t): C2 cubic splines through waypoints (t_i, x_i, y_i), 0 = t_0 < t_1 < ... < t_n-1.
+
+    The splines are scipy's ``CubicSpline``, so x_d, y_d and their first two derivatives are continuous, hence v_d,
+    w_d (which involve derivatives up to the second, eq. (3)) and theta_d; the third derivative jumps at the
+    waypoints, so w_d' does.  End condition: *natural* (x_d'' = y_d'' = 0 at t_0 and t_n-1).  Of all C2
+    interpolants of the waypoints it minimises the integral of |p''|^2, so it swings least between waypoints and
+    asks for the least acceleration, and it starts and ends with w_d = 0 and v_d' = 0 (straight at constant speed)
+    instead of a turn no waypoint asked for; the not-a-knot default has no such meaning, and clamped ends would
+    need end velocities the table does not give (zero ones are stops).  Such a table is defined on [0, t_n-1]
+    (``end_time``).  With ``periodic`` (the last waypoint equal to the first) the end condition is periodic: the
+    path repeats with period t_n-1 for all t, C2 across the laps, and theta_d gains the same multiple of 2 pi at
+    each lap.
+
+    Build it with ``reference_from_dict`` (``{"kind": "table", "t": [...], "x": [...], "y": [...]}``) or
+    ``table_reference``, which check the waypoints and refuse a spline that stops anywhere.
+    """
+
+    t: tuple = ()
+    x: tuple = ()
+    y: tuple = ()
+    periodic: bool = False
+
+    def __post_init__(self):
+        from scipy.interpolate import CubicSpline  # here: importing scipy.interpolate costs the CLI 0.3 s
+
+        knots = np.asarray(self.t, dtype=float)
+        with np.errstate(all="ignore"):
+            spline = CubicSpline(knots, np.column_stack([self.x, self.y]).astype(float),
+                                 bc_type="periodic" if self.periodic else "natural")
+        # piece i: x_d = ((a s + b) s + c) s + d with s = t - t_i; _c[:, i, 0] = (a, b, c, d) of x_d, [:, i, 1] of y_d
+        self._c = np.ascontiguousarray(spline.c)
+        self._knots = knots
+        self._knot_list = knots.tolist()
+        self._knot_set = frozenset(self._knot_list)
+        self._pieces = [tuple(self._c[:, i, 0].tolist()) + tuple(self._c[:, i, 1].tolist())
+                        for i in range(len(knots) - 1)]
+        self._span = float(knots[-1])
+        self.finite = bool(np.all(np.isfinite(self._c)))
+        self.end_time = math.inf if self.periodic else self._span
+        self.span_extrema = self._extrema(self._check_grid()) if self.finite else None
+        w = self.span_extrema["omega_d_max"].value if self.finite else math.inf
+        if math.isfinite(w) and w > 0.0:  # the heading then turns by at most 1 rad between unwrapping points
+            self.unwrap_step = min(type(self).unwrap_step, 1.0 / w)
+        super().__post_init__()
+
+    def _check_grid(self) -> np.ndarray:
+        """_PIECE_POINTS points on each spline piece, its end and the float just before the end (so that each
+        piece is also sampled on its own polynomial at its end: w_d' jumps at the waypoints)."""
+        k = self._knots
+        inner = (k[:-1, None] + np.diff(k)[:, None] * (np.arange(_PIECE_POINTS) / _PIECE_POINTS)).ravel()
+        return np.unique(np.concatenate([inner, np.nextafter(k[1:], -np.inf), k[-1:]]))
+
+    def _bounds_grid(self, horizon: float, dt: float) -> np.ndarray:
+        """The grid of step <= dt over [0, horizon] with every waypoint inside and the float just before it; one
+        period suffices for a periodic table (its extrema and their earliest times are those of the first lap)."""
+        if horizon > self.end_time * (1.0 + _END_TOL):
+            raise self._outside(horizon)
+        h = min(horizon, self._span) if self.periodic else horizon
+        k = self._knots[(self._knots > 0.0) & (self._knots < h)]
+        return np.unique(np.concatenate([_grid(h, dt), k, np.nextafter(k, -np.inf)]))
+
+    def _extrema(self, t: np.ndarray) -> dict[str, Extremum]:
+        """As for every kind; an extremum found on the float just before a waypoint is reported at the waypoint."""
+        out = super()._extrema(t)
+        for key, e in out.items():
+            after = float(np.nextafter(e.t, np.inf))
+            if after in self._knot_set:
+                out[key] = Extremum(after, e.value, e.refined)
+        return out
+
+    def _outside(self, t) -> ValueError:
+        return ValueError(f"reference: t = {t:g} s lies outside the waypoint table's time range [0, {self._span:g}] s "
+                          f"(the table is not periodic)")
+
+    def _derivatives(self, t, m=math):
+        span = self._span
+        if m is math:
+            if self.periodic:
+                t = t % span
+            elif not -_END_TOL * span <= t <= span * (1.0 + _END_TOL):
+                raise self._outside(t)
+            i = min(max(bisect_right(self._knot_list, t) - 1, 0), len(self._pieces) - 1)
+            ax, bx, cx, dx, ay, by, cy, dy = self._pieces[i]
+            s = t - self._knot_list[i]
+        else:
+            if self.periodic:
+                t = np.mod(t, span)
+            elif t.size and not (np.min(t) >= -_END_TOL * span and np.max(t) <= span * (1.0 + _END_TOL)):
+                raise self._outside(float(np.max(t)) if np.max(t) > span else float(np.min(t)))
+            i = np.clip(np.searchsorted(self._knots, t, side="right") - 1, 0, len(self._pieces) - 1)
+            (ax, ay), (bx, by), (cx, cy), (dx, dy) = (np.moveaxis(self._c[k, i], -1, 0) for k in range(4))
+            s = t - self._knots[i]
+        return (((ax * s + bx) * s + cx) * s + dx, ((ay * s + by) * s + cy) * s + dy,
+                (3.0 * ax * s + 2.0 * bx) * s + cx, (3.0 * ay * s + 2.0 * by) * s + cy,
+                6.0 * ax * s + 2.0 * bx, 6.0 * ay * s + 2.0 * by, 6.0 * ax + 0.0 * s, 6.0 * ay + 0.0 * s)
+
+    def to_dict(self) -> dict:
+        return {"kind": "table", "t": list(self.t), "x": list(self.x), "y": list(self.y), "periodic": self.periodic}
+
+
+def _shown(value) -> str:
+    """A value for a message: a float as it is, else its type (an int here is one beyond the float range)."""
+    if isinstance(value, float):
+        return reprlib.repr(value)
+    if isinstance(value, int) and not isinstance(value, bool):
+        return "an integer beyond the float range"
+    return type(value).__name__
+
+
+def check_waypoints(t, x, y, periodic: bool, name: str = "reference", label=None) -> None:
+    """Refuse waypoints no reference can follow, with one ``ValueError`` naming the waypoint: fewer than
+    ``MIN_WAYPOINTS`` or more than ``MAX_WAYPOINTS``, a value that is not a finite number, a first time other than
+    0, a duplicate or decreasing time, a position repeated at two consecutive times (a stop: v_d = 0 there), a
+    periodic table that does not end on its first waypoint.  ``label(i, column)`` names waypoint i's value in a
+    message (default ``<name>.<column>[i]``)."""
+    label = label or (lambda i, column: f"{name}.{column}[{i}]")
+    n = len(t)
+    if not len(x) == len(y) == n:
+        raise ValueError(f"{name}: the columns t, x, y must have the same length, got {n}, {len(x)}, {len(y)}")
+    if n > MAX_WAYPOINTS:
+        raise ValueError(f"{name}: a table has at most {MAX_WAYPOINTS} waypoints (MAX_WAYPOINTS), got {n}")
+    least = MIN_WAYPOINTS[periodic]
+    if n < least:
+        why = "its last one repeating the first" if periodic else "a spline needs two"
+        raise ValueError(f"{name}: a{' periodic' if periodic else ''} table needs at least {least} waypoints "
+                         f"({why}), got {n}")
+    for column, values in zip(COLUMNS, (t, x, y)):
+        for i, value in enumerate(values):
+            if _finite(value) is None:
+                raise ValueError(f"{label(i, column)}: must be a finite number, got {_shown(value)}")
+    if t[0] != 0:
+        raise ValueError(f"{label(0, 't')}: the first waypoint's time must be 0 (the start of the run), got {t[0]:g}")
+    for i in range(1, n):
+        if t[i] == t[i - 1]:
+            raise ValueError(f"{label(i, 't')}: t = {t[i]:g} s repeats the time of the waypoint before (a duplicate "
+                             f"time); times must increase strictly")
+        if t[i] < t[i - 1]:
+            raise ValueError(f"{label(i, 't')}: t = {t[i]:g} s comes before the waypoint before, at {t[i - 1]:g} s (a "
+                             f"decreasing time); times must increase strictly")
+        if x[i] == x[i - 1] and y[i] == y[i - 1]:
+            raise ValueError(f"{label(i, 'x')}: the waypoint at t = {t[i]:g} s repeats the position ({x[i]:g}, "
+                             f"{y[i]:g}) of the one at {t[i - 1]:g} s: a stop, but v_d must stay > 0 (move or remove "
+                             f"one)")
+    if periodic and (x[-1] != x[0] or y[-1] != y[0]):
+        raise ValueError(f"{name}.periodic: a periodic table must end on its first waypoint ({x[0]:g}, {y[0]:g}), "
+                         f"its last is ({x[-1]:g}, {y[-1]:g})")
+
+
+def table_reference(t, x, y, periodic=False, name: str = "reference", label=None) -> Table:
+    """The ``Table`` through the waypoints, checked by ``check_waypoints`` (with ``label``); a spline that overflows
+    or stops (v_d <= 1e-6 v_d,max) anywhere on the table's span (its first lap if periodic) raises ``ValueError``:
+    a path that turns back between two waypoints stops there."""
+    if not isinstance(periodic, bool):
+        raise ValueError(f"{name}.periodic: expected true or false, got {_shown(periodic)}")
+    for column, values in zip(COLUMNS, (t, x, y)):
+        if not isinstance(values, (list, tuple)):
+            raise ValueError(f"{name}.{column}: expected a list of numbers, got {_shown(values)}")
+    check_waypoints(t, x, y, periodic, name, label)
+    table = Table(tuple(float(v) for v in t), tuple(float(v) for v in x), tuple(float(v) for v in y), periodic)
+    ext = table.span_extrema
+    if ext is None or not all(math.isfinite(ext[k].value) for k in ("v_d_min", "v_d_max")):
+        raise ValueError(f"{name}: the spline through the waypoints overflows (waypoint times too close together for "
+                         f"the distances between them)")
+    v_min, v_max = ext["v_d_min"], ext["v_d_max"].value
+    if not v_min.value > _STOP * v_max:
+        i = min(max(bisect_right(table._knot_list, v_min.t) - 1, 0), len(table.t) - 2)
+        raise ValueError(f"{name}: the spline through the waypoints stops: v_d falls to {v_min.value:.3g} m/s (at "
+                         f"most 1e-6 v_d,max) at t = {v_min.t:.6g} s, between the waypoints at {table.t[i]:g} and "
+                         f"{table.t[i + 1]:g} s; v_d must stay > 0 (does the path turn back there?)")
+    return table
+
+
+def parse_waypoints(text: str, where: str) -> tuple[list[float], list[float], list[float], list[int]]:
+    """The columns t [s], x [m], y [m] of a waypoint CSV and the line number of each waypoint.
+
+    One waypoint a line, ``t,x,y`` (comma separated); an optional first line ``t,x,y`` names the columns; blank
+    lines and lines starting with ``#`` are skipped.  A line that is not three finite numbers, more than
+    ``MAX_WAYPOINTS`` waypoints or none raise ``ValueError`` "<where>: line <n>: ...".  The waypoints themselves
+    are checked by ``table_reference``.
+    """
+    columns: tuple[list[float], list[float], list[float]] = ([], [], [])
+    lines: list[int] = []
+    header_allowed = True
+    reader = csv.reader(io.StringIO(text, newline=""))
+    try:
+        for row in reader:
+            n = reader.line_num
+            if not any(field.strip() for field in row) or row[0].lstrip().startswith("#"):
+                continue
+            if header_allowed and [field.strip().lower() for field in row] == list(COLUMNS):
+                header_allowed = False
+                continue
+            header_allowed = False
+            if len(row) != 3:
+                raise ValueError(f"{where}: line {n}: expected 3 comma-separated values t, x, y, got {len(row)}")
+            for column, field, values in zip(COLUMNS, row, columns):
+                try:
+                    value = float(field)
+                except ValueError:
+                    raise ValueError(f"{where}: line {n}: {column} = {reprlib.repr(field.strip())} is not a "
+                                     f"number") from None
+                if not math.isfinite(value):
+                    raise ValueError(f"{where}: line {n}: {column} must be a finite number, got "
+                                     f"{reprlib.repr(field.strip())}")
+                values.append(value)
+            lines.append(n)
+            if len(lines) > MAX_WAYPOINTS:
+                raise ValueError(f"{where}: more than {MAX_WAYPOINTS} waypoints (MAX_WAYPOINTS)")
+    except csv.Error as exc:
+        raise ValueError(f"{where}: line {reader.line_num}: not CSV ({exc})") from None
+    if not lines:
+        raise ValueError(f"{where}: no waypoints (expected lines t,x,y)")
+    return (*columns, lines)
+
+
+_KINDS = {"figure_eight": FigureEight, "circle": Circle, "table": Table}
 
 
 def _finite(value) -> float | None:
@@ -267,14 +511,17 @@ def _finite(value) -> float | None:
 
 
 def reference_from_dict(data: dict, name: str = "reference"):
-    """Build a reference from ``{"kind": "figure_eight"|"circle", <parameters>}``; bad input raises ``ValueError``
-    naming the field and the rule (a reference must move: v_d = 0 for all t is refused)."""
+    """Build a reference from ``{"kind": "figure_eight"|"circle", <parameters>}`` or ``{"kind": "table", "t": [...],
+    "x": [...], "y": [...], "periodic": false}`` (``table_reference``); bad input raises ``ValueError`` naming the
+    field and the rule (a reference must move: v_d = 0 for all t is refused)."""
     if not isinstance(data, dict) or "kind" not in data:
         raise ValueError(f"{name}: expected a table with a 'kind' key ({', '.join(_KINDS)})")
     kind = data["kind"]
     if not isinstance(kind, str) or kind not in _KINDS:
         raise ValueError(f"{name}.kind: unknown reference kind {reprlib.repr(kind)}; expected one of "
                          f"{', '.join(_KINDS)}")
+    if kind == "table":
+        return _table_from_dict(data, name)
     cls = _KINDS[kind]
     allowed = {f for f in cls.__dataclass_fields__ if not f.startswith("_")}
     unknown = set(data) - allowed - {"kind"}
@@ -299,3 +546,18 @@ def reference_from_dict(data: dict, name: str = "reference"):
         raise ValueError(f"{name}: a figure_eight with ax*wx = ay*wy = 0 stands still (v_d = 0 for all t); "
                          f"needs {name}.wx != 0 and {name}.ax != 0, or {name}.wy != 0 and {name}.ay != 0")
     return ref
+
+
+def _table_from_dict(data: dict, name: str) -> Table:
+    if "file" in data:
+        raise ValueError(f"{name}.file: a waypoint file is read by Scenario.from_toml and Scenario.preset (relative to "
+                         f"the scenario file); here give the waypoints inline as {name}.t, {name}.x and {name}.y")
+    unknown = set(data) - {"kind", "periodic", *COLUMNS}
+    if unknown:
+        raise ValueError(f"{name}: unknown key(s) {', '.join(sorted(map(reprlib.repr, unknown)))} for kind 'table'; "
+                         f"allowed: t, x, y, periodic (or file in a scenario file)")
+    missing = [c for c in COLUMNS if c not in data]
+    if missing:
+        raise ValueError(f"{name}: a table needs the waypoints {', '.join(f'{name}.{c}' for c in missing)} (or "
+                         f"{name}.file in a scenario file)")
+    return table_reference(data["t"], data["x"], data["y"], data.get("periodic", False), name)

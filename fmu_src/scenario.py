@@ -19,7 +19,7 @@ from pathlib import Path
 from plant_model.perturbations import Perturbation, check_admissible, perturbation_from_dict
 
 from .design_document import MPC_SOLVERS
-from .reference import reference_from_dict
+from .reference import parse_waypoints, reference_from_dict, table_reference
 
 MAX_HORIZON = 50
 """Largest MPC horizon N (``mpc.horizon``; the paper uses N = 5): the MPC's cost grows faster than N, a 0.1 s
@@ -182,32 +182,39 @@ def _perturbation(field: str, table, d_max: float, stop_time: float) -> Perturba
     return profile
 
 
-def _read_toml(path: Path) -> dict:
-    """The table in a TOML file; every way the file can be unusable raises ``ScenarioError`` naming it."""
+def _read_text(path: Path, what: str = "scenario file", suffix: str = ".toml", format: str = "TOML",
+               where: str = "") -> str:
+    """The UTF-8 text of a file of at most ``MAX_FILE_BYTES``; every way the file can be unusable raises
+    ``ScenarioError`` naming it (after ``where``, the field that named it, if any)."""
     try:
         if path.is_dir():
-            raise ScenarioError(f"{path}: is a directory, not a scenario file (give the path of a .toml file)")
+            raise ScenarioError(f"{where}{path}: is a directory, not a {what} (give the path of a {suffix} file)")
         if not path.exists():
-            raise ScenarioError(f"scenario file not found: {path}")
+            raise ScenarioError(f"{where}{what} not found: {path}")
         if not path.is_file():
-            raise ScenarioError(f"{path}: is not a regular file, so it cannot be a scenario file")
+            raise ScenarioError(f"{where}{path}: is not a regular file, so it cannot be a {what}")
         with path.open("rb") as f:
             raw = f.read(MAX_FILE_BYTES + 1)
     except ScenarioError:
         raise
     except PermissionError:
-        raise ScenarioError(f"{path}: cannot be read (permission denied)") from None
+        raise ScenarioError(f"{where}{path}: cannot be read (permission denied)") from None
     except (OSError, ValueError) as exc:  # e.g. a name too long, or with a NUL byte
         reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
-        raise ScenarioError(f"{_show(str(path))}: cannot be read as a scenario file ({reason})") from None
+        raise ScenarioError(f"{where}{_show(str(path))}: cannot be read as a {what} ({reason})") from None
     if len(raw) > MAX_FILE_BYTES:
-        raise ScenarioError(f"{path}: is larger than {MAX_FILE_BYTES} bytes (MAX_FILE_BYTES), too large for a "
-                            f"scenario file")
+        raise ScenarioError(f"{where}{path}: is larger than {MAX_FILE_BYTES} bytes (MAX_FILE_BYTES), too large for a "
+                            f"{what}")
     try:
-        text = raw.decode("utf-8")
+        return raw.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise ScenarioError(f"{path}: is not UTF-8 text (byte {raw[exc.start]:#04x} at offset {exc.start}), as TOML "
-                            f"requires") from None
+        raise ScenarioError(f"{where}{path}: is not UTF-8 text (byte {raw[exc.start]:#04x} at offset {exc.start}), as "
+                            f"{format} requires") from None
+
+
+def _read_toml(path: Path) -> dict:
+    """The table in a TOML file; every way the file can be unusable raises ``ScenarioError`` naming it."""
+    text = _read_text(path)
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -216,6 +223,49 @@ def _read_toml(path: Path) -> dict:
         raise ScenarioError(f"{path}: cannot be read as TOML (an integer has too many digits)") from None
     except RecursionError:
         raise ScenarioError(f"{path}: cannot be read as TOML (arrays or tables nested too deeply)") from None
+
+
+def read_waypoints(reference: dict, folder: Path) -> dict:
+    """``reference`` with its waypoint file read: a table reference ``{"kind": "table", "file": "<name>.csv", ...}``
+    becomes ``{"kind": "table", "t": [...], "x": [...], "y": [...], ...}`` (any other table is returned as it is).
+
+    The file name is a relative path ending in .csv, without '..', taken relative to ``folder`` (the scenario
+    file's); the file is UTF-8 CSV of at most ``MAX_FILE_BYTES`` (``fmu_src.reference.parse_waypoints``), its
+    numbers within ``MAX_MAGNITUDE``, its waypoints checked by ``fmu_src.reference.table_reference``: every problem
+    is a ``ScenarioError`` "reference.file: <path>: line <n>: ...".  The waypoints are copied into the scenario, so
+    the scenario (``to_dict``, a reproducer, the reference FMU) never needs the file again.
+    """
+    if not (isinstance(reference, dict) and reference.get("kind") == "table" and "file" in reference):
+        return reference
+    name = reference["file"]
+    relative = Path(name) if isinstance(name, str) and name and "\0" not in name else None
+    if (relative is None or relative.is_absolute() or ".." in relative.parts
+            or relative.suffix.lower() != ".csv"):
+        raise ScenarioError(f"reference.file: expected the name of a .csv file relative to the scenario file's folder "
+                            f"(no absolute path, no '..'), got {_show(name)}")
+    clash = sorted({"t", "x", "y"} & set(reference))
+    if clash:
+        raise ScenarioError(f"reference: give the waypoints either in reference.file or inline as t, x, y, not both "
+                            f"(found {', '.join(clash)})")
+    path = folder / relative
+    where = f"reference.file: {path}"
+    text = _read_text(path, "waypoint file", ".csv", "CSV", "reference.file: ")
+    try:
+        t, x, y, lines = parse_waypoints(text, where)
+    except ValueError as exc:
+        raise ScenarioError(str(exc)) from None
+
+    def label(i, column):
+        return f"{where}: line {lines[i]}, {column}"
+
+    for column, values in (("t", t), ("x", x), ("y", y)):
+        for i, value in enumerate(values):
+            _number(label(i, column), value)
+    try:
+        table_reference(t, x, y, reference.get("periodic", False), "reference", label)
+    except ValueError as exc:
+        raise ScenarioError(f"{exc} ({where})" if not str(exc).startswith(where) else str(exc)) from None
+    return {**{k: v for k, v in reference.items() if k != "file"}, "t": t, "x": x, "y": y}
 
 
 @dataclass(frozen=True)
@@ -292,8 +342,15 @@ class Scenario:
         except ValueError as exc:
             raise ScenarioError(str(exc)) from None
         for key, value in data["reference"].items():
-            if key != "kind":
+            if key in ("t", "x", "y") and data["reference"]["kind"] == "table":
+                for i, v in enumerate(value):
+                    _number(f"reference.{key}[{i}]", v)
+            elif key not in ("kind", "periodic"):
                 _number(f"reference.{key}", value)
+        if reference.end_time < stop_time:
+            raise ScenarioError(f"reference: the waypoint table ends at t = {reference.end_time:g} s, before stop_time "
+                                f"= {stop_time:g} s; add waypoints up to stop_time, or end the path on its first "
+                                f"waypoint and set reference.periodic = true")
 
         ini = data["initial"]
         if not isinstance(ini["pose"], list) or len(ini["pose"]) != 3:
@@ -358,13 +415,21 @@ class Scenario:
             raise ScenarioError(f"reference: v_d reaches {bounds['v_d_max']:g}, outside actuators.v")
         if not bounds["omega_d_max"] <= min(-w_set[0], w_set[1]):
             raise ScenarioError(f"reference: |w_d| reaches {bounds['omega_d_max']:g}, outside actuators.omega")
-        if not (bounds["x_d_abs_max"] <= min(-x_set[0], x_set[1]) and bounds["y_d_abs_max"] <= min(-y_set[0], y_set[1])):
-            raise ScenarioError("reference: the trajectory leaves the workspace (Section III assumes it stays inside)")
+        x_max, y_max = min(-x_set[0], x_set[1]), min(-y_set[0], y_set[1])
+        if not (bounds["x_d_abs_max"] <= x_max and bounds["y_d_abs_max"] <= y_max):
+            outside = [(t, x, y) for t, x, y in zip(*(data["reference"].get(c, ()) for c in "txy"))
+                       if not (abs(x) <= x_max and abs(y) <= y_max)]
+            where = (f": the waypoint at t = {outside[0][0]:g} s, ({outside[0][1]:g}, {outside[0][2]:g}), lies outside"
+                     if outside else f": max |x_d| = {bounds['x_d_abs_max']:.6g} (|x| <= {x_max:g} allowed), max "
+                     f"|y_d| = {bounds['y_d_abs_max']:.6g} (|y| <= {y_max:g} allowed)")
+            raise ScenarioError(f"reference: the trajectory leaves the workspace (Section III assumes it stays "
+                                f"inside){where}")
 
         return cls(
             name=name, description=data["description"], stop_time=stop_time, step_size=step_size,
             x_set=x_set, y_set=y_set, v_set=v_set, omega_set=w_set, d_max=d_max, d1=profiles[0],
-            d2=profiles[1], reference_spec=dict(data["reference"]), pose0=pose0,
+            d2=profiles[1], reference_spec=reference.to_dict() if data["reference"]["kind"] == "table"
+            else dict(data["reference"]), pose0=pose0,
             interval_half_width=half_width, gamma=gamma, horizon=horizon, prediction_step=pred_step,
             application_time=app_time, W0=weights["W0"], W1=weights["W1"], W2=weights["W2"], mpc_solver=solver,
             time_budget=time_budget, epsilon=epsilon,
@@ -374,7 +439,11 @@ class Scenario:
     @classmethod
     def from_toml(cls, path: str | Path) -> "Scenario":
         """Load and validate a TOML scenario file (UTF-8, at most ``MAX_FILE_BYTES``)."""
-        return cls.from_dict(_read_toml(Path(path)))
+        path = Path(path)
+        data = _read_toml(path)
+        if isinstance(data.get("reference"), dict):
+            data["reference"] = read_waypoints(data["reference"], path.parent)
+        return cls.from_dict(data)
 
     @classmethod
     def preset(cls, name: str = "paper") -> "Scenario":
@@ -382,7 +451,12 @@ class Scenario:
         available = preset_names()
         if name not in available:
             raise ScenarioError(f"unknown scenario preset {_show(name)}; available: {', '.join(available)}")
-        return cls.from_dict(tomllib.loads(resources.files(__package__).joinpath(f"scenarios/{name}.toml").read_text()))
+        folder = resources.files(__package__).joinpath("scenarios")
+        data = tomllib.loads(folder.joinpath(f"{name}.toml").read_text())
+        if isinstance(data.get("reference"), dict):
+            with resources.as_file(folder) as path:
+                data["reference"] = read_waypoints(data["reference"], Path(path))
+        return cls.from_dict(data)
 
     @classmethod
     def load(cls, name_or_path: str | Path) -> "Scenario":

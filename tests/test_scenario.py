@@ -569,7 +569,7 @@ def test_load_tells_files_presets_and_neither_apart(tmp_path):
         Scenario.load("no/such/place")
     with pytest.raises(ScenarioError, match="^scenario file not found: .*absent.toml$"):
         Scenario.load(tmp_path / "absent.toml")
-    with pytest.raises(ScenarioError, match="^unknown scenario preset 'no-such-preset'; available: paper"):
+    with pytest.raises(ScenarioError, match="^unknown scenario preset 'no-such-preset'; available: lap, paper"):
         Scenario.load("no-such-preset")
     with pytest.raises(ScenarioError, match="File name too long"):
         Scenario.load("x" * 5000)

@@ -30,6 +30,7 @@ from fmu_src.scenario import Scenario
 from fmu_src.systems.write import FILES as SYSTEM_FILES, write_system_files
 
 from .build import build_fmu
+from .reference import TABLE_RESOURCE
 
 HERE = Path(__file__).resolve().parent
 #: FMU name -> wrapper script
@@ -77,7 +78,19 @@ def start_values(scenario: Scenario, variant: str) -> dict[str, dict]:
         plant[f"d{i}_kind"] = spec.pop("kind")
         plant.update({f"d{i}_{k}": v for k, v in spec.items()})
     ref = dict(scenario.reference_spec)
+    if ref["kind"] == "table":  # the waypoints are a resource (reference_resources), not parameters
+        ref = {"kind": "table"}
     return {"UnicycleReference": ref, "UnicycleController": {"variant": variant}, "UnicyclePlant": plant}
+
+
+def reference_resources(scenario: Scenario) -> dict[str, bytes]:
+    """The reference FMU's own resources for ``scenario``: a table reference's waypoints (``TABLE_RESOURCE``,
+    floats written exactly, so that the FMU's spline is the in-process one), nothing for the other kinds."""
+    spec = scenario.reference_spec
+    if spec["kind"] != "table":
+        return {}
+    table = {key: spec[key] for key in ("t", "x", "y", "periodic")}
+    return {TABLE_RESOURCE: (json.dumps(table) + "\n").encode()}
 
 
 def _design_resource(d) -> bytes:
@@ -118,6 +131,8 @@ def build_all(scenario: Scenario, variant: str, out_dir: str | Path, allow_unver
             resources = {"scenario.json": scenario_json}
             if name == "UnicycleController":
                 resources.update(designs)
+            if name == "UnicycleReference":
+                resources.update(reference_resources(scenario))
             names.append(build_fmu(script, tmp, resources=resources, start_values=starts[name]).name)
         stop.check("while building the FMUs")
         write_system_files(tmp, scenario)  # UnicycleLoop.ssp, OspSystemStructure.xml, UnicycleLoop.fmu, validated
