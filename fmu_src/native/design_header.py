@@ -36,6 +36,16 @@ def _num(x) -> str:
     return f"{x.hex()} /* {x!r} */"
 
 
+def _c_string(text: str) -> str:
+    """``text`` as a C string literal: printable ASCII as is (quote and backslash escaped), every other byte of its
+    UTF-8 as an octal escape."""
+    out = []
+    for byte in text.encode("utf-8"):
+        ch = chr(byte)
+        out.append("\\" + ch if ch in '"\\' else ch if 32 <= byte < 127 and ch != "?" else f"\\{byte:03o}")
+    return '"' + "".join(out) + '"'
+
+
 def _array(values, shape: tuple[int, ...], name: str) -> str:
     """A nested C initialiser of ``shape`` from nested sequences, checked to have that shape."""
     if not shape:
@@ -63,6 +73,7 @@ def _fields(d: Design) -> list[tuple[str, str]]:
         ("corrected", "1" if corrected else "0"),
         ("verified", "1" if ver.get("passed", False) else "0"),
         ("allowed_unverified", "1" if ver.get("allowed_unverified", False) else "0"),
+        ("failed_checks", _c_string(", ".join(row["name"] for row in ver.get("failed", [])) or "no record")),
         ("has_mpc", "1" if corrected or not d.switching["empty"] else "0"),
         ("has_threshold", "0" if thr is None else "1"),
         ("threshold", _num(0.0 if thr is None else thr)),
@@ -105,6 +116,7 @@ typedef struct {
     int corrected;            /* 1: CorrectedLaw (corrections 2-7), 0: PaperLaw */
     int verified;             /* the design passed its a-posteriori LMI check */
     int allowed_unverified;   /* used although it failed (--allow-unverified) */
+    const char *failed_checks; /* the failing inequalities, comma-separated ("no record" if none is named) */
     int has_mpc;              /* 0: empty E_f, every MPC instant counted as infeasible */
     int has_threshold;        /* 0: no switching set (threshold None in Python) */
     double threshold;         /* V_z <= threshold selects the state feedback, (18) */

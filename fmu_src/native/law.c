@@ -5,13 +5,10 @@
  * Every expression is evaluated in the order the Python law evaluates it (left to right, sums from 0.0, no fused
  * multiply-add: compiled with -ffp-contract=off), with the same libm functions (cos, sin, sqrt, remainder), so
  * that both laws give the same doubles; only mpc_solve_time, a wall-clock measurement, differs. */
-#define _POSIX_C_SOURCE 200809L /* clock_gettime */
-
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <time.h>
 
 #include "design_constants.h"
 #include "law.h"
@@ -55,7 +52,8 @@ static double dot(const double *a, const double *x, int n)
     return acc;
 }
 
-/* the shortest decimal that reads back as x, like Python's repr (nan, inf, -inf for the others) */
+/* the shortest decimal that reads back as x, with ".0" when it would look like an integer, as Python's repr
+ * writes most numbers (nan, inf, -inf for the others) */
 static void format_double(double x, char *buf, size_t n)
 {
     if (isnan(x)) {
@@ -71,6 +69,8 @@ static void format_double(double x, char *buf, size_t n)
         if (strtod(buf, NULL) == x)
             break;
     }
+    if (strpbrk(buf, ".e") == NULL && strlen(buf) + 3 <= n)
+        strcat(buf, ".0");
 }
 
 static void set_error(char *err, size_t n, const char *what, double value, const char *rule)
@@ -80,13 +80,6 @@ static void set_error(char *err, size_t n, const char *what, double value, const
         return;
     format_double(value, num, sizeof num);
     snprintf(err, n, "%s must be %s, got %s", what, rule, num);
-}
-
-static double monotonic_seconds(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
 }
 
 /* ------------------------------------------------------------------------------------------ the laws */
@@ -253,9 +246,9 @@ static void mpc_instant(const UnicycleLaw *law, UnicycleLawState *st, const doub
     } else {
         memcpy(p, st->z, 6 * sizeof *p);   /* IntervalMPC: z */
     }
-    double t0 = monotonic_seconds();
+    /* the wrapper measures the solve (CLOCK_MONOTONIC) and applies the design's time budget */
     int rc = unicycle_mpc_solve(law->mpc, p, st->mpc_w, st->mpc_lam_x, st->mpc_lam_g);
-    st->mpc_solve_time = monotonic_seconds() - t0;
+    st->mpc_solve_time = unicycle_mpc_last_solve_time(law->mpc);
     if (rc == UNICYCLE_MPC_OK) {
         st->mpc_status = UNICYCLE_MPC_STATUS_SOLVED;
         st->u0_hold[0] = st->mpc_w[0];
@@ -500,4 +493,9 @@ int unicycle_design_verified(int variant)
 int unicycle_design_allowed_unverified(int variant)
 {
     return variant >= 0 && variant < UNICYCLE_N_VARIANTS && UNICYCLE_DESIGNS[variant].allowed_unverified;
+}
+
+const char *unicycle_design_failed_checks(int variant)
+{
+    return variant >= 0 && variant < UNICYCLE_N_VARIANTS ? UNICYCLE_DESIGNS[variant].failed_checks : "";
 }

@@ -96,4 +96,8 @@ int unicycle_design_verified(int variant);
 /* 1 if the variant's design was allowed although unverified, else 0 */
 int unicycle_design_allowed_unverified(int variant);
 
+/* the names of the inequalities the variant's design failed, comma-separated, as the pythonfmu controller's
+ * warning names them ("no record" when none is named; "" for an unknown variant) */
+const char *unicycle_design_failed_checks(int variant);
+
 #endif
