@@ -11,8 +11,6 @@ import functools
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
 
 def _finite(name: str, value: float) -> float:
     value = float(value)
@@ -65,10 +63,29 @@ class Sinusoid:
         }
 
 
+_MASK = (1 << 64) - 1
+#: SplitMix64's increment (2^64 / golden ratio, odd)
+_GAMMA = 0x9E3779B97F4A7C15
+
+
+def _finalise(z: int) -> int:
+    """SplitMix64's output function of a 64-bit state."""
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & _MASK
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & _MASK
+    return z ^ (z >> 31)
+
+
 @functools.lru_cache(maxsize=64)
 def _uniform(seed: int, k: int) -> float:
-    """The k-th uniform draw of a seeded stream, a pure function of (seed, k)."""
-    return float(np.random.default_rng((int(seed), int(k))).random())
+    """The k-th uniform draw in [0, 1) of a seeded stream, a pure function of (seed, k).
+
+    The k-th output of a SplitMix64 stream whose start state is the first SplitMix64 output of ``seed``, all
+    arithmetic modulo 2^64 (negative seeds and k taken modulo 2^64), its top 53 bits scaled by 2^-53:
+    u = (f(f(seed + g) + (k + 1) g) >> 11) 2^-53, f the output function, g = 0x9E3779B97F4A7C15.  The native plant
+    (fmu_src/native/plant.c) computes the same numbers.
+    """
+    start = _finalise((int(seed) + _GAMMA) & _MASK)
+    return (_finalise((start + (int(k) + 1) * _GAMMA) & _MASK) >> 11) * 2.0 ** -53
 
 
 @dataclass(frozen=True)

@@ -86,6 +86,18 @@ def product_fmu_dir(tmp_path_factory, scenario) -> Path:
 
 
 @pytest.fixture(scope="session")
+def native_fmu_dir(tmp_path_factory) -> Path:
+    """The three native FMUs (``fmu_src.native.package.build_native``) built once for the paper scenario with the
+    sqp MPC (the solver the native MPC runs), variant corrected (treat as read-only)."""
+    from fmu_src.native.package import build_native
+    from fmu_src.scenario import Scenario
+
+    out = tmp_path_factory.mktemp("native_fmus") / "fmus"
+    build_native(Scenario.preset("paper").replace(mpc={"solver": "sqp"}), "corrected", out)
+    return out
+
+
+@pytest.fixture(scope="session")
 def fmus(product_fmu_dir) -> dict[str, Path]:
     """The three FMUs of the paper scenario (variant corrected); the container FMU beside them is not one."""
     from fmu_src.fmi.package import MODELS
