@@ -192,3 +192,150 @@ def test_one_failure_among_successes(designs, scenario, monkeypatch):
     assert modes[100:] == [MPC] * 100
     assert diag.mpc_failures == 1 and diag.mpc_calls == 4
     assert diag.mpc_status == MPC_STATUS_CODES["solved"]
+
+
+# ----------------------------------------------------------------------------------------------- the sqp solver
+def _with_mpc(d, **changes):
+    from fmu_src.design_document import Design
+
+    doc = d.to_dict()
+    doc["mpc"] = {**doc["mpc"], **changes}
+    return Design.from_dict(doc)
+
+
+def test_sqp_solves_the_sliding_mpc_like_ipopt(designs, ref0):
+    """Both solvers solve the same NLP: the same plan to the solvers' tolerances, and sqp's warm start holds its
+    solution and multipliers."""
+    d = designs["corrected"]
+    ip = SlidingMPC(d.mpc, d.lmi["P"], d.limits, solver="ipopt").solve(d.e0, ref0)
+    mpc = SlidingMPC(d.mpc, d.lmi["P"], d.limits, solver="sqp")
+    sq = mpc.solve(d.e0, ref0)
+    assert ip.success and sq.success and sq.status == "Solve_Succeeded"
+    _check_hard_constraints(sq, d, ref0)
+    np.testing.assert_allclose(sq.controls, ip.controls, atol=2e-3)
+    assert np.array(mpc.warm_start()["x0"][:2 * mpc.N]).reshape(mpc.N, 2).tolist() == sq.controls.tolist()
+    assert any(mpc.warm_start()["lam_g"])
+    again = mpc.solve(d.e0, ref0)  # warm-started from its own solution: converges at once
+    assert again.success and mpc._solver.stats()["iter_count"] <= 1
+
+
+def test_sqp_iteration_cap_and_short_step_are_failures(designs, scenario):
+    """Problem 1 of the published design over the first 0.5 s of the paper run: sqp stops at its iteration cap or on
+    a short step without converging; both are failures that reset the warm start and give finite, zero controls,
+    and the law falls back to the state feedback."""
+    from fmu_src.mpc import SQP_ITERATION_CAP, SQP_MAX_ITER
+
+    law = ControlLaw(_with_mpc(designs["paper-published"], solver="sqp"))
+    mpc, solve = law.mpc, law.mpc.solve
+    statuses = []
+
+    def checked(z):
+        res = solve(z)
+        statuses.append(res.status)
+        assert not res.success and res.u0 == (0.0, 0.0)
+        assert np.all(np.isfinite(res.controls)) and np.all(np.isfinite(res.states))
+        if res.status == SQP_ITERATION_CAP:
+            assert mpc._solver.stats()["iter_count"] == SQP_MAX_ITER
+        assert not any(mpc.warm_start()["lam_g"]) and not any(mpc.warm_start()["lam_x"])
+        return res
+
+    mpc.solve = checked
+    ref, dt = scenario.reference(), scenario.step_size
+    plant = UnicyclePlant(scenario.pose0, scenario.d1, scenario.d2)
+    for k in range(500):
+        r = ref.sample(k * dt)
+        v, w, diag = law.step(k * dt, plant.pose, (r.x, r.y, r.theta, r.v, r.omega), dt)
+        assert diag.mode == FEEDBACK
+        plant.step(k * dt, dt, v, w)
+    assert len(statuses) == 10 and diag.mpc_failures == 10
+    assert {SQP_ITERATION_CAP, "Search_Direction_Becomes_Too_Small"} <= set(statuses)
+
+
+@pytest.mark.parametrize("solver", ["ipopt", "sqp"])
+def test_time_budget_turns_a_slow_solve_into_a_fallback(designs, scenario, solver):
+    """A budget of 1e-6 h (50 ns) is below any solve: every MPC instant is counted as failed, with the state
+    feedback instead; without a budget the same solve succeeds."""
+    from fmu_src.mpc import TIME_BUDGET_EXCEEDED
+
+    d = designs["corrected"]
+    r = scenario.reference().sample(0.0)
+    ref = (r.x, r.y, r.theta, r.v, r.omega)
+    tight = SlidingMPC(_with_mpc(d, time_budget=1e-6).mpc, d.lmi["P"], d.limits, solver=solver)
+    assert tight.time_budget_s == pytest.approx(1e-6 * scenario.application_time)
+    res = tight.solve(d.e0, ref)
+    assert res.status == TIME_BUDGET_EXCEEDED and not res.success and res.u0 == (0.0, 0.0)
+    assert SlidingMPC(d.mpc, d.lmi["P"], d.limits, solver=solver).solve(d.e0, ref).success
+    law = ControlLaw(_with_mpc(d, time_budget=1e-6, solver=solver))
+    v, w, diag = law.step(0.0, scenario.pose0, ref, scenario.step_size)
+    assert diag.mode == FEEDBACK and diag.mpc_failures == 1 and diag.mpc_status == MPC_STATUS_CODES["failed"]
+
+
+def test_the_law_uses_the_designs_solver(designs):
+    d = designs["corrected"]
+    assert ControlLaw(_with_mpc(d, solver="sqp")).mpc.solver == "sqp"
+    assert ControlLaw(_with_mpc(d, solver="ipopt")).mpc.solver == "ipopt"
+    with pytest.raises(ValueError, match="unknown MPC solver 'newton'"):
+        ControlLaw(_with_mpc(d, solver="newton"))
+
+
+def test_sqp_closed_loop_keeps_the_constraints_on_the_paper_scenario():
+    """The 40 s paper run, corrected variant, in-process with the sqp solver: every constraint at every step, no
+    failed solve, and it tracks."""
+    from orchestrator import run
+
+    result = run("paper", variant="corrected", engine="in-process", mpc_solver="sqp")
+    s = result.summary
+    assert result.design.mpc["solver"] == "sqp"
+    assert result.satisfied
+    assert s["mpc"]["calls"] > 0 and s["mpc"]["failures"] == 0
+    assert s["tracking"]["final_error_norm"] < 1e-3
+    assert s["tracking"]["settling_time_0.01"] < 10.0
+
+
+# ----------------------------------------------------------------------------------------------- [mpc] solver, time_budget
+def test_scenario_mpc_solver_and_time_budget(scenario):
+    from fmu_src.scenario import DEFAULT_MPC_SOLVER, Scenario, ScenarioError
+
+    data = scenario.to_dict()
+    assert data["mpc"]["solver"] == scenario.mpc_solver and data["mpc"]["time_budget"] == scenario.time_budget
+    # both may be left out
+    del data["mpc"]["solver"], data["mpc"]["time_budget"]
+    sc = Scenario.from_dict(data)
+    assert sc.mpc_solver == DEFAULT_MPC_SOLVER and sc.time_budget == 0.0
+    changed = scenario.replace(mpc={"solver": "sqp", "time_budget": 0.5})
+    assert (changed.mpc_solver, changed.time_budget) == ("sqp", 0.5)
+    assert Scenario.from_dict(changed.to_dict()) == changed
+    for bad, message in (({"solver": "newton"}, "mpc.solver: must be one of 'ipopt', 'sqp', got 'newton'"),
+                         ({"solver": 1}, "mpc.solver: must be one of 'ipopt', 'sqp', got 1"),
+                         ({"solver": ["sqp"]}, "mpc.solver: must be one of"),
+                         ({"time_budget": -0.1}, r"mpc.time_budget: a fraction of h in \[0, 1\]"),
+                         ({"time_budget": 1.5}, r"mpc.time_budget: a fraction of h in \[0, 1\]"),
+                         ({"time_budget": "fast"}, "mpc.time_budget: expected a number"),
+                         ({"time_budget": float("nan")}, "mpc.time_budget: must be finite")):
+        with pytest.raises(ScenarioError, match=message):
+            scenario.replace(mpc=bad)
+    with pytest.raises(ScenarioError, match="mpc: unknown key"):
+        scenario.replace(mpc={"solvers": "sqp"})
+
+
+def test_design_json_records_the_solver_and_budget(scenario, tmp_path):
+    from fmu_src.design import design
+    from fmu_src.design_document import Design
+
+    d = design(scenario.replace(mpc={"solver": "sqp", "time_budget": 0.25}), "corrected")
+    back = Design.from_json(d.to_json(tmp_path / "d.json"))
+    assert back.mpc["solver"] == "sqp" and back.mpc["time_budget"] == 0.25
+
+
+def test_cli_mpc_solver_overrides_the_scenario(tmp_path, capsys):
+    import json
+
+    from orchestrator.cli import main
+
+    out = tmp_path / "design.json"
+    assert main(["design", "--mpc-solver", "sqp", "--out", str(out), "--quiet"]) == 0
+    assert json.loads(out.read_text())["mpc"]["solver"] == "sqp"
+    with pytest.raises(SystemExit) as exc:
+        main(["design", "--mpc-solver", "newton", "--out", str(tmp_path / "x.json")])
+    assert exc.value.code == 2
+    assert "invalid choice: 'newton'" in capsys.readouterr().err
