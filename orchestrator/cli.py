@@ -168,7 +168,27 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("check", help="FMI compliance checks on FMUs; exit status = number of FMUs with problems")
     p.add_argument("fmus", nargs="+", help="FMU files or extracted FMU folders")
+    p.add_argument("--junit", metavar="FILE", help="also write the matrix of checks as JUnit XML (one testcase per "
+                                                   "FMU and check)")
+    p.add_argument("--hosts", action="store_true", help="also run each FMU in a C host and in libcosim")
     return ap
+
+
+def _check(args) -> int:
+    """``check``: the matrix of checks (``orchestrator.compliance``); exit status the number of FMUs with problems
+    (at most 255), 2 for a JUnit file that may not be written (refused before any check)."""
+    from .check_report import ReportFileError, check_target, write_junit
+    from .compliance import check_fmus
+
+    try:
+        if args.junit:
+            check_target(args.junit)
+        reports = check_fmus(args.fmus, hosts=args.hosts)
+        if args.junit:
+            write_junit(reports, args.junit)
+    except ReportFileError as exc:
+        return _fail(EXIT_USAGE, str(exc))
+    return min(sum(bool(r.problems) for r in reports), 255)
 
 
 def _fail(code: int, message: str) -> int:
@@ -187,9 +207,7 @@ def _interrupted(where: str, signum: int) -> int:
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     if args.command == "check":
-        from .compliance import check_fmus
-
-        return min(check_fmus(args.fmus), 255)
+        return _check(args)
     with warnings.catch_warnings(), _stop_on_signals() as stop:
         if args.quiet:
             warnings.simplefilter("ignore")

@@ -1,23 +1,39 @@
-"""``unicycle-cosim check``: FMI 2.0 compliance checks on any FMU, one line per problem.
+"""``unicycle-cosim check``: FMI 2.0 compliance checks on any FMU, as a matrix of checks by FMU.
 
-An FMU is an ``.fmu`` archive or, as fmpy accepts, a folder holding an extracted FMU.  Its check goes through
-stages; a problem in one of the first three ends the check of that FMU:
+An FMU is an ``.fmu`` archive or, as fmpy accepts, a folder holding an extracted FMU.  Each FMU gets every check
+of ``CHECKS`` (and of ``HOST_CHECKS`` with ``hosts``), each ending ``pass``, ``FAIL`` with one line per problem,
+or ``skip`` with the reason (a check that does not apply, or that an earlier failure makes impossible: never
+silent).  ``check_matrix`` returns them; ``check_fmu`` the problems alone, one line each.
 
-1. the file: it exists and is a folder with ``modelDescription.xml`` or a zip archive whose entry names are safe
-   (relative, ``/``, no ``..``, no ``:``).  At most ``MAX_DESCRIPTION`` bytes of ``modelDescription.xml`` and
-   ``MAX_UNPACKED`` bytes of resources and binaries for this platform are read, by the sizes the archive declares
-   (zipfile never reads more than declared), into a temporary folder that is always removed; nothing else is read;
-2. the description: UTF-8, well-formed XML, an ``fmiModelDescription`` of FMI 2.0 (FMI 1.0 and 3.0 FMUs are named
-   as such), then the FMI 2.0 XSD (xmlschema), then fmpy's validation (names, model structure, start values);
-3. co-simulation, with a ``modelIdentifier`` that is a C name (it names the binary);
-4. ``canGetAndSetFMUstate`` and ``canSerializeFMUstate``, a description on every variable;
-5. a 10-step run in fmpy in a child process working in the temporary folder, so that a binary that crashes or
-   hangs (``RUN_TIMEOUT``) takes only that process down.
+``FMU file``
+    it exists and is a folder with ``modelDescription.xml`` or a zip archive whose entry names are safe (relative,
+    ``/``, no ``..``, no ``:``); its description is UTF-8, well-formed XML, an ``fmiModelDescription`` of FMI 2.0
+    (FMI 1.0 and 3.0 FMUs are named as such), with a ``CoSimulation`` element whose ``modelIdentifier`` is a C
+    name (it names the binary).  At most ``MAX_DESCRIPTION`` bytes of ``modelDescription.xml`` and ``MAX_UNPACKED``
+    bytes of resources and binaries for this platform are read, by the sizes the archive declares (zipfile never
+    reads more than declared), into a temporary folder that is always removed; nothing else is read.  A failure
+    here skips every other check;
+``FMI 2.0 XSD``
+    the description against the FMI 2.0 XSD (xmlschema), one line per problem;
+``fmpy validation``
+    fmpy's ``validate_fmu`` (names, model structure, start values); not run when the XSD fails;
+``short run``, ``state round trip``, ``reset``, ``bad-input refusal``
+    run with fmpy in one child process (``orchestrator.compliance_runs``, which describes them) working in the
+    temporary folder, so that a binary that crashes, exits or hangs (``RUN_TIMEOUT`` for them all) takes only that
+    process down: the check it interrupted fails with the reason, the later ones are skipped;
+``C host`` (``hosts``)
+    ``check_host.c`` (shipped with this package), compiled with the system's C compiler, loads the FMU with
+    dlopen in a process started with an empty environment (``env -i PATH=/usr/bin:/bin``), runs the short run's
+    10 steps and must give the short run's outputs (relative 1e-12);
+``libcosimpy`` (``hosts``)
+    libcosim (OSP) runs the same 10 steps in a child process and must give the same outputs (relative 1e-9:
+    libcosim's time is integer nanoseconds).
 """
 
 from __future__ import annotations
 
 import functools
+import json
 import re
 import signal
 import stat
@@ -26,6 +42,7 @@ import sys
 import tempfile
 import zipfile
 import zlib
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import fmpy
@@ -37,102 +54,187 @@ from lxml import etree
 MAX_DESCRIPTION = 8 * 2**20
 #: The most that is unpacked from an archive for the run: its resources and binaries for this platform [bytes].
 MAX_UNPACKED = 100 * 2**20
-#: The longest the 10-step run may take [s].
+#: The longest the run checks (and each host check) may take [s].
 RUN_TIMEOUT = 300.0
-
-#: The child's program, ``python -c _RUN <FMU folder> <error file>``: a 10-step fmpy run; writes why it failed, with
-#: the FMU's first logged error, to the error file (an absolute path: fmpy leaves the working folder in the FMU's
-#: binaries when loading them fails).
-_RUN = """\
-import sys
-from fmpy import simulate_fmu
-
-logged = []
-
-def log(env, instance, status, category, message):
-    if status >= 3:  # fmi2Error, fmi2Fatal
-        logged.append(message.decode(errors="replace"))
-
-try:
-    simulate_fmu(sys.argv[1], validate=False, remote_platform=None, logger=log,
-                 stop_time=0.01, step_size=1e-3, output_interval=1e-3)
-except Exception as exc:
-    said = f" (the FMU logged: {logged[0]})" if logged else ""
-    with open(sys.argv[2], "w") as f:
-        f.write(f"{exc}{said}")
-"""
+#: The checks every FMU gets, in order (module docstring).
+CHECKS = ("FMU file", "FMI 2.0 XSD", "fmpy validation", "short run", "state round trip", "reset",
+          "bad-input refusal")
+#: The checks ``--hosts`` adds.
+HOST_CHECKS = ("C host", "libcosimpy")
+RUN_CHECKS = CHECKS[3:]
+PASS, FAIL, SKIP = "pass", "FAIL", "skip"
 #: What zipfile raises on a damaged archive or an entry it cannot decompress (or on a failed write).
 _ZIP_ERRORS = (OSError, EOFError, RuntimeError, NotImplementedError, zipfile.BadZipFile, zlib.error)
 
 
 class _Stop(Exception):
-    """A problem that ends the check of one FMU; its message is the line reported."""
+    """A problem of the FMU file that ends its check; its message is the line reported."""
 
 
-def check_fmus(paths) -> int:
-    """Check each FMU; print ``<path>: OK`` or one line ``<path>: <problem>`` per problem.
+@dataclass
+class Outcome:
+    """One check of one FMU: ``PASS``, ``FAIL`` (``messages``: the problems, one line each) or ``SKIP``
+    (``messages``: the reason)."""
+
+    status: str
+    messages: list = field(default_factory=list)
+
+
+@dataclass
+class Report:
+    """The checks of one FMU, {check name: Outcome} in the order of ``CHECKS`` (+ ``HOST_CHECKS``)."""
+
+    path: str
+    outcomes: dict
+
+    @property
+    def problems(self) -> list[str]:
+        """Every problem, one line each, in the order of the checks."""
+        return [m for o in self.outcomes.values() if o.status == FAIL for m in o.messages]
+
+
+def check_fmus(paths, hosts: bool = False) -> list[Report]:
+    """Check each FMU; print ``<path>: OK`` or one line ``<path>: <problem>`` per problem, then the matrix of
+    checks by FMU (``orchestrator.check_report.table``).
 
     Parameters
     ----------
     paths : iterable of str or Path
         FMU archives or folders holding extracted FMUs.
+    hosts : bool
+        Also run the host checks (``HOST_CHECKS``).
 
     Returns
     -------
-    int
-        The number of FMUs with problems (also printed on stderr when not 0).
+    list of Report
+        One per FMU; the number with problems is also printed on stderr when not 0.
     """
-    paths = list(paths)
-    failed = 0
+    from .check_report import table
+
+    reports = []
     for p in paths:
-        problems = check_fmu(p)
-        failed += bool(problems)
-        for line in problems or ["OK"]:
+        report = check_matrix(p, hosts)
+        reports.append(report)
+        for line in report.problems or ["OK"]:
             print(f"{_printable(str(p))}: {line}")
+    print()
+    print(table(reports))
+    failed = sum(bool(r.problems) for r in reports)
     if failed:
-        print(f"{failed} of {len(paths)} FMU(s) with problems", file=sys.stderr)
-    return failed
+        print(f"{failed} of {len(reports)} FMU(s) with problems", file=sys.stderr)
+    return reports
 
 
 def check_fmu(path: str | Path) -> list[str]:
-    """Problems found in one FMU (stages in the module docstring), each one line in words.
+    """The problems found in one FMU (``CHECKS``), each one line in words, without the path; empty if it passed."""
+    return check_matrix(path).problems
 
-    Parameters
-    ----------
-    path : str or Path
-        An FMU archive or a folder holding an extracted FMU.
 
-    Returns
-    -------
-    list of str
-        The problems, without the path; empty if the FMU passed every check.
-    """
+def check_matrix(path: str | Path, hosts: bool = False) -> Report:
+    """Every check of one FMU (module docstring); a defect of this checker is reported as a failure of the
+    check it happened in, in one line, never raised."""
+    names = CHECKS + (HOST_CHECKS if hosts else ())
+    outcomes: dict = {}
     try:
         with tempfile.TemporaryDirectory(prefix="unicycle-cosim-check-") as scratch:
-            return [_one_line(p) for p in _check(Path(path), Path(scratch))]
+            _check(Path(path), Path(scratch), names, outcomes)
+    except Exception as exc:
+        at = next((n for n in names if n not in outcomes), names[-1])
+        outcomes[at] = Outcome(FAIL, [_one_line(f"the check itself failed ({type(exc).__name__}: {exc}); "
+                                                "please report this")])
+    for n in names:
+        outcomes.setdefault(n, Outcome(SKIP, ["not run: the check of this FMU stopped earlier"]))
+    for o in outcomes.values():
+        o.messages = [_one_line(m) for m in o.messages]
+    return Report(str(path), {n: outcomes[n] for n in names})
+
+
+def _skip_rest(names, outcomes: dict, reason: str) -> None:
+    for n in names:
+        outcomes.setdefault(n, Outcome(SKIP, [reason]))
+
+
+def _check(path: Path, scratch: Path, names, outcomes: dict) -> None:
+    try:
+        fmu_dir, xml = _unpack(path, scratch / "unpacked")
+        root = _fmi2_root(xml)
     except _Stop as stop:
-        return [_one_line(str(stop))]
-    except Exception as exc:  # a defect of this checker: still one line, and the next FMU is still checked
-        return [_one_line(f"the check itself failed ({type(exc).__name__}: {exc}); please report this")]
-
-
-def _check(path: Path, scratch: Path) -> list[str]:
-    fmu_dir, xml = _unpack(path, scratch / "unpacked")
-    root = _fmi2_root(xml)
-    problems = _xsd_problems(root) or [f"fmpy validation: {p}" for p in validate_fmu(str(fmu_dir))]
-    if problems:
-        return problems
+        outcomes["FMU file"] = Outcome(FAIL, [str(stop)])
+        return _skip_rest(names, outcomes, "not run: the FMU file is not a readable FMI 2.0 FMU")
+    xsd = _xsd_problems(root)
+    outcomes["FMI 2.0 XSD"] = Outcome(FAIL, xsd) if xsd else Outcome(PASS)
+    if xsd:
+        outcomes["fmpy validation"] = Outcome(SKIP, ["not run: the description fails the FMI 2.0 XSD"])
+    else:
+        found = [f"fmpy validation: {p}" for p in validate_fmu(str(fmu_dir))]
+        outcomes["fmpy validation"] = Outcome(FAIL, found) if found else Outcome(PASS)
+    if xsd:  # the description is not one fmpy can be trusted to read
+        outcomes["FMU file"] = Outcome(PASS)
+        return _skip_rest(names, outcomes, "not run: the description fails the FMI 2.0 XSD")
     md = read_model_description(str(fmu_dir), validate=False)
     if md.coSimulation is None:
-        return ["no CoSimulation element: not a co-simulation FMU"]
-    if not re.fullmatch(r"[A-Za-z_]\w*", md.coSimulation.modelIdentifier, re.ASCII):
-        return [f"CoSimulation modelIdentifier '{md.coSimulation.modelIdentifier}' is not a C name, as FMI 2.0 "
-                "requires (it names the binary); not run"]
-    for flag in ("canGetAndSetFMUstate", "canSerializeFMUstate"):
-        if not getattr(md.coSimulation, flag):
-            problems.append(f"CoSimulation/{flag} is false")
-    problems += [f"variable {v.name} has no description" for v in md.modelVariables if not v.description]
-    return problems + _run(fmu_dir, scratch)
+        problem = "no CoSimulation element: not a co-simulation FMU"
+    elif not re.fullmatch(r"[A-Za-z_]\w*", md.coSimulation.modelIdentifier, re.ASCII):
+        problem = (f"CoSimulation modelIdentifier '{md.coSimulation.modelIdentifier}' is not a C name, as FMI 2.0 "
+                   "requires (it names the binary); not run")
+    else:
+        problem = None
+    outcomes["FMU file"] = Outcome(FAIL, [problem]) if problem else Outcome(PASS)
+    if problem:
+        return _skip_rest(names, outcomes, "not run: the FMU cannot be run as a co-simulation FMU")
+    outputs = _run(fmu_dir, scratch, outcomes)
+    if "C host" in names or "libcosimpy" in names:
+        from .hosts import c_host, libcosim
+
+        if outputs is None:
+            return _skip_rest(names, outcomes, "not run: the short run in fmpy failed, nothing to compare with")
+        outcomes["C host"] = c_host(fmu_dir, md, outputs, scratch)
+        outcomes["libcosimpy"] = libcosim(fmu_dir, path, outputs, scratch)
+
+
+def _run(fmu_dir: Path, scratch: Path, outcomes: dict):
+    """The run checks (``RUN_CHECKS``) in a child process working in ``scratch`` (paths inside the FMU are given
+    relative to it); their outcomes go into ``outcomes``; returns the short run's final outputs, or None."""
+    fmu_dir, result_file = fmu_dir.resolve(), scratch.resolve() / "run-result.json"
+    crash = None
+    try:
+        proc = subprocess.run([sys.executable, "-m", "orchestrator.compliance_runs", str(fmu_dir), str(result_file)],
+                              cwd=scratch, capture_output=True, timeout=RUN_TIMEOUT)
+    except subprocess.TimeoutExpired:
+        proc, crash = None, "timeout"
+    try:
+        result = json.loads(result_file.read_text())
+    except (OSError, ValueError):  # killed before it wrote anything
+        result = {"checks": {}, "running": "short run"}
+    for name, r in result["checks"].items():
+        message = r["message"].replace(f"{fmu_dir}/", "")
+        if name == "short run" and r["status"] == "fail":
+            message = f"10-step run in fmpy failed: {message}"
+        elif r["status"] == "fail":
+            message = f"{name} failed: {message}"
+        outcomes[name] = Outcome({"pass": PASS, "fail": FAIL, "skip": SKIP}[r["status"]],
+                                 [message] if message else [])
+    running = result.get("running")
+    if running is None and proc is not None and proc.returncode and not result["checks"]:
+        running = "short run"
+    if running is not None:
+        what = "the 10-step run in fmpy" if running == "short run" else f"the {running} check in fmpy"
+        if crash == "timeout":
+            message = f"{what} did not end within {RUN_TIMEOUT:g} s and was stopped"
+        elif proc.returncode < 0:
+            during = ("while loading or running the FMU for 10 steps in fmpy" if running == "short run"
+                      else f"during the {running} check in fmpy")
+            message = f"crashed {during} ({signal.strsignal(-proc.returncode) or f'signal {-proc.returncode}'})"
+        else:
+            said = proc.stderr.decode(errors="replace").strip().splitlines()[-1:]
+            message = f"{what} ended with exit status {proc.returncode}{': ' if said else ''}{''.join(said)}"
+        outcomes[running] = Outcome(FAIL, [message])
+        for name in RUN_CHECKS:
+            outcomes.setdefault(name, Outcome(SKIP, [f"not run: the child process ended during the {running} "
+                                                     "check"]))
+    if outcomes.get("short run", Outcome(FAIL)).status != PASS:
+        return None
+    return result.get("outputs")
 
 
 def _unpack(path: Path, target: Path) -> tuple[Path, bytes]:
@@ -243,27 +345,6 @@ def _fmi2_schema():
     from fmu_src.fmi.model_description import xsd_path
 
     return xmlschema.XMLSchema(str(xsd_path()))
-
-
-def _run(fmu_dir: Path, scratch: Path) -> list[str]:
-    """The problem, if any, of a 10-step fmpy run of ``fmu_dir`` in a child process working in ``scratch``; paths
-    inside the FMU are given relative to it."""
-    fmu_dir, error = fmu_dir.resolve(), scratch.resolve() / "run-error.txt"
-    try:
-        proc = subprocess.run([sys.executable, "-c", _RUN, str(fmu_dir), str(error)], cwd=scratch,
-                              capture_output=True, timeout=RUN_TIMEOUT)
-    except subprocess.TimeoutExpired:
-        return [f"the 10-step run in fmpy did not end within {RUN_TIMEOUT:g} s and was stopped"]
-    if proc.returncode < 0:
-        return [f"crashed while loading or running the FMU for 10 steps in fmpy "
-                f"({signal.strsignal(-proc.returncode) or f'signal {-proc.returncode}'})"]
-    if error.is_file():
-        return ["10-step run in fmpy failed: " + error.read_text(errors="replace").replace(f"{fmu_dir}/", "")]
-    if proc.returncode:
-        said = proc.stderr.decode(errors="replace").strip().splitlines()[-1:]
-        return [f"the 10-step run in fmpy ended with exit status {proc.returncode}{': ' if said else ''}"
-                f"{''.join(said)}"]
-    return []
 
 
 def _printable(text: str) -> str:

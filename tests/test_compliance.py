@@ -82,10 +82,11 @@ def zeros(f) -> None:
 
 
 def lines_of(capsys, paths) -> tuple[int, list[str], str]:
-    """Run ``check_fmus``; return its value, the stdout lines and stderr."""
-    failed = check_fmus(paths)
+    """Run ``check_fmus``; return the number of FMUs with problems, the problem lines (stdout before the matrix)
+    and stderr."""
+    failed = sum(bool(r.problems) for r in check_fmus(paths))
     out, err = capsys.readouterr()
-    return failed, out.splitlines(), err
+    return failed, out.split("\n\n")[0].splitlines(), err
 
 
 def assert_in_words(line: str) -> None:

@@ -5,8 +5,8 @@ Layout: ``SystemStructure.ssd`` at the root, the three FMUs under ``resources/``
 parameters as connectors; the connections of ``fmu_src.systems.loop.CONNECTIONS``; per component an inline
 parameter set (SSV) with the scenario's parameter values; and the default experiment (start and stop time of the
 scenario; its step in the ``com.opensimulationplatform`` annotation libcosim reads, ``osp:Algorithm`` /
-``osp:FixedStepAlgorithm baseStepSize``, as SSP 1.0 has no step attribute).  SSP fixes no master algorithm: libcosim runs it as parallel
-fixed-step (the orchestrator's Jacobi master).
+``osp:FixedStepAlgorithm baseStepSize``, as SSP 1.0 has no step attribute).  SSP fixes no master algorithm:
+libcosim runs it as parallel fixed-step (the orchestrator's Jacobi master).
 
 ``write_ssp`` validates the SSD against the SSP 1.0 XSDs with fmpy (``read_ssd(..., validate=True)``) and checks
 that every connection joins an output to an input of the same type; any failure raises ``SystemFileError``.
@@ -69,7 +69,8 @@ def ssd_document(fmu_dir: str | Path, scenario) -> bytes:
     # the osp prefix is declared on the root: libcosim takes any attribute of osp:Algorithm, a namespace
     # declaration too, for an algorithm it does not know
     algorithm = etree.SubElement(annotation, f"{{{OSP_ANNOTATIONS}}}Algorithm")
-    etree.SubElement(algorithm, f"{{{OSP_ANNOTATIONS}}}FixedStepAlgorithm", baseStepSize=repr(float(scenario.step_size)))
+    etree.SubElement(algorithm, f"{{{OSP_ANNOTATIONS}}}FixedStepAlgorithm",
+                     baseStepSize=repr(float(scenario.step_size)))
     return etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
 
 
