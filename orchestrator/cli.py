@@ -126,6 +126,11 @@ def _add_common(p: argparse.ArgumentParser) -> None:
                    help="use a design whose a-posteriori LMI check failed (recorded in the design JSON)")
 
 
+class _DefaultFolder(str):
+    """``build --out-dir`` when not given (argparse keeps the default object): the folder of the python kind, which
+    ``build --kind native`` replaces by the native kind's (``orchestrator.cosim.DEFAULT_FMU_DIRS``)."""
+
+
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="unicycle-cosim", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -138,7 +143,10 @@ def _parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("build", help="build the reference, controller and plant FMUs")
     _add_common(p)
-    p.add_argument("--out-dir", default="build/fmus", help="where the FMUs are written (default: build/fmus)")
+    p.add_argument("--kind", default="python", choices=FMU_KINDS,
+                   help="FMUs to build: python (pythonfmu, default) or native (C, no Python at run time)")
+    p.add_argument("--out-dir", default=_DefaultFolder("build/fmus"),
+                   help="where the FMUs are written (default: build/fmus, build/fmus-native with --kind native)")
 
     p = sub.add_parser("run", help="run the closed loop (FMU co-simulation by default)")
     _add_common(p)
@@ -275,13 +283,20 @@ def _design(args, stop: Stop) -> int:
 
 
 def _build(args, stop: Stop) -> int:
-    from fmu_src.fmi.package import build_all
+    if args.kind == "native":
+        from fmu_src.native.package import build_native as build_all
+    else:
+        from fmu_src.fmi.package import build_all
 
     from .api import resolve_scenario
+    from .cosim import DEFAULT_FMU_DIRS
 
+    if isinstance(args.out_dir, _DefaultFolder):
+        args.out_dir = str(DEFAULT_FMU_DIRS[args.kind])
     sc = resolve_scenario(args.scenario, args.mpc_solver)
     Staged(args.out_dir, "FMU folder").check()  # a refusal comes before the step line
-    with _step(args.quiet, f"building the FMUs into {args.out_dir}/"):
+    kind = " native" if args.kind == "native" else ""
+    with _step(args.quiet, f"building the{kind} FMUs into {args.out_dir}/"):
         paths = build_all(sc, args.variant, Path(args.out_dir), allow_unverified=args.allow_unverified, stop=stop)
     for p in paths:
         print(p)

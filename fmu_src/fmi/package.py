@@ -47,7 +47,7 @@ def _source_digest() -> str:
     h = hashlib.sha256()
     for pkg in (HERE.parent, HERE.parent.parent / "plant_model"):
         for path in sorted(pkg.rglob("*")):
-            if path.suffix in (".py", ".toml", ".c") and "__pycache__" not in path.parts:
+            if path.suffix in (".py", ".toml", ".c", ".h") and "__pycache__" not in path.parts:
                 h.update(str(path.relative_to(pkg.parent)).encode())
                 h.update(path.read_bytes())
     return h.hexdigest()
