@@ -154,11 +154,11 @@ def paper_runs(sqp_scenario, sqp_designs) -> dict[str, np.ndarray]:
     return {v: in_process(sqp_scenario, d, sqp_scenario.stop_time) for v, d in sqp_designs.items()}
 
 
-def assert_same(native: np.ndarray, law: np.ndarray) -> None:
-    """Every output to 1e-9 (relative above 1) at every step; the wall time positive at the same steps."""
+def assert_same(native: np.ndarray, law: np.ndarray, tol: float = 1e-9) -> None:
+    """Every output to ``tol`` (relative above 1) at every step; the wall time positive at the same steps."""
     assert native.shape == law.shape
     a, b = np.delete(native, WALL, axis=1), np.delete(law, WALL, axis=1)
-    bad = np.argwhere(~(np.abs(a - b) <= 1e-9 * np.maximum(1.0, np.abs(b))))
+    bad = np.argwhere(~(np.abs(a - b) <= tol * np.maximum(1.0, np.abs(b))))
     if bad.size:
         k, c = bad[0]
         name = [n for i, n in enumerate(OUTPUTS) if i != WALL][c]
@@ -169,8 +169,12 @@ def assert_same(native: np.ndarray, law: np.ndarray) -> None:
 # ------------------------------------------------------------------ open loop: native == Python
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_native_law_equals_the_sqp_law_over_the_40_s_paper_run(make_law, paper_runs, variant):
+    """To the last bit, more than the 1e-9 asked: law.c evaluates every expression in the Python law's order
+    (fmu_src.law: plain left-to-right sums, no numpy BLAS, no math.hypot) without fused multiply-adds, with the
+    libm the Python law calls, and the generated MPC equals casadi's sqp to the bit on these solves."""
     signals = paper_runs[variant]
-    assert_same(make_law(variant).drive(columns(signals, (*POSE, *REFERENCE))), columns(signals, OUTPUTS))
+    native = make_law(variant).drive(columns(signals, (*POSE, *REFERENCE)))
+    assert_same(native, columns(signals, OUTPUTS), tol=0.0)
     status = set(signals["mpc_status"].tolist())
     if variant == "corrected":  # MPC solves held, then the state feedback: both paths compared
         assert signals["mode"][0] == 1 and signals["mode"][-1] == 0 and 1 in status
