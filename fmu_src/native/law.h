@@ -61,7 +61,8 @@ typedef struct {
 /* index of a variant name, -1 if unknown */
 int unicycle_variant_index(const char *name);
 
-/* set up the law of a variant (allocates its MPC work memory) and reset it; 0 ok, non-zero with a message */
+/* set up the law of a variant (allocates its MPC work memory) and reset it; 0 ok, non-zero with a message.
+ * A law set up before must be freed first (unicycle_law_free), or its MPC memory is lost. */
 int unicycle_law_init(UnicycleLaw *law, int variant, char *err, size_t n);
 
 /* back to the state before the first step (the MPC warm start included) */
