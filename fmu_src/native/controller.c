@@ -10,12 +10,6 @@
  *
  * Built by fmu_src/native/package.py with the generated model_variables.h (the variable table, VR_<name>),
  * design_constants.h (fmu_src/native/design_header.py) and the generated MPC (fmu_src/native/mpc_codegen.py).
- *
- * NOTE (CTRL to LAW, to be removed): the unverified-design warning should name the failing inequalities as the
- * pythonfmu controller does (", ".join(row["name"] for row in design.verification["failed"]), "no record" when
- * empty); law.h has no way to get them yet.  Could law.h/law.c add
- *     const char *unicycle_design_failed_checks(int variant);
- * (from a string in design_constants.h)?  I will then use it here.
  */
 #include <math.h>
 #include <string.h>
@@ -81,8 +75,9 @@ static int ctrl_setup(Fmi2lContext *ctx, void *self, Fmi2lValue *values, double 
     }
     c->ready = 1;
     if (!unicycle_design_verified(variant))
-        fmi2l_warning(ctx, "variant '%s': the design failed its a-posteriori LMI check; it is used only "
-                      "because the FMU was built with --allow-unverified", name);
+        fmi2l_warning(ctx, "variant '%s': the design failed its a-posteriori LMI check (%s); it is used only "
+                      "because the FMU was built with --allow-unverified", name,
+                      unicycle_design_failed_checks(variant));
     for (k = 0; k < sizeof DESIGN_NUMBERS / sizeof DESIGN_NUMBERS[0]; k++)
         values[DESIGN_NUMBERS[k].vr].r = unicycle_design_number(variant, DESIGN_NUMBERS[k].name);
     return 0;

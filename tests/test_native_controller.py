@@ -1,0 +1,341 @@
+"""The native controller FMU (``fmu_src/native/controller.c``) against the in-process Python law with the sqp solver
+(the solver the native MPC runs as casadi-generated C), and the closed loop of the three native FMUs.
+
+* Open loop: the FMU is fed the poses and references recorded in an in-process run of the Python law and must
+  give its v, omega and every diagnostic to 1e-9 (``mpc_solve_time``, a measured wall time, only where it is
+  positive): the 40 s paper run for each variant, and 20 random cases (``tests/cases.py``: start pose and
+  perturbations drawn per seed; 20 s each) run by the paper scenario's design, the one the native build carries
+  (a design depends on the start pose only through its initial predictor box, which the law re-initialises at the
+  first MPC instant; both sides use the same design, so the comparison is exact all the same).
+* Closed loop: ``run(kind="native")`` (fmpy, Gauss-Seidel) and the C loop master (``tests/host/fmi2_loop.c``,
+  under ``env -i PATH=/usr/bin:/bin``) give the signals and summary figures (times to the ms step, values to
+  1e-9) of the Python law with the sqp solver and ``plant_model`` in one loop, with the reference sampled at the
+  times a co-simulation samples it: a master steps the reference FMU from t_k = k h by h, so its outputs are at
+  t_k + h, which differs from k h (what ``orchestrator.inprocess`` samples) in the last bit at some steps (436 of
+  the first 2000).  The sqp MPC amplifies that: against ``orchestrator.inprocess`` itself the 40 s paper run
+  diverges from step 577 on (one MPC instant fails, 73 instead of 72 calls, settling to 0.01 at 7.019 s instead of
+  7.007 s), for the native and, for the same reason, the pythonfmu FMUs.
+* FMU state: save at 1 s (an MPC instant), 1.025 s (inside an MPC application interval, the command held), 5 s
+  (state feedback); restore; the continuation is bit-identical, also from the serialised state in a fresh instance.
+* Bad inputs in MPC and in feedback mode are fmi2Error with a message naming the input.
+"""
+from __future__ import annotations
+
+import ctypes
+import math
+import shutil
+import warnings
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from cases import random_case
+
+from fmu_src.design import design as make_design
+from fmu_src.law import DIAGNOSTIC_NAMES, ControlLaw
+from fmu_src.scenario import Scenario
+from orchestrator import inprocess
+from orchestrator.api import run
+from orchestrator.cosim import FMUError, Slave, packaging
+from orchestrator.results import COMMANDS, POSE, REFERENCE, read_csv, to_array
+from orchestrator.summary import summarise
+from plant_model import UnicyclePlant
+
+DT = 1e-3
+VARIANT = "corrected"
+WALL = "mpc_solve_time"
+OUTPUTS = (*COMMANDS, *DIAGNOSTIC_NAMES)
+SEEDS = range(20)
+RANDOM_STOP = 20.0
+ERROR = 3
+#: summary fields that are measurements of the machine or name the engine, not figures of the run
+MEASURED = {"wall_time_s", "engine", "master", "fmu_kind", "solve_time_median_s", "solve_time_p95_s",
+            "solve_time_max_s"}
+
+
+# ------------------------------------------------------------------ fixtures
+@pytest.fixture(scope="session")
+def sqp_scenario() -> Scenario:
+    """The paper scenario with the MPC solved by sqp, the solver of the native MPC."""
+    return Scenario.preset("paper").replace(mpc={"solver": "sqp"})
+
+
+@pytest.fixture(scope="session")
+def sqp_designs(sqp_scenario) -> dict:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return {v: make_design(sqp_scenario, v) for v in ("paper", "paper-published", "corrected")}
+
+
+@pytest.fixture(scope="session")
+def native_dir(native_fmu_dir, sqp_scenario) -> Path:
+    """The three native FMUs of conftest (built once for the sqp paper scenario, variant corrected)."""
+    assert packaging("native").is_current(sqp_scenario, VARIANT, native_fmu_dir)
+    return native_fmu_dir
+
+
+@pytest.fixture(scope="session")
+def native_dirs(native_dir, tmp_path_factory) -> dict[str, Path]:
+    """Each native FMU extracted once: {model name: folder}."""
+    dirs = {}
+    for fmu in sorted(native_dir.glob("*.fmu")):
+        target = tmp_path_factory.mktemp(fmu.stem)
+        with zipfile.ZipFile(fmu) as zf:
+            zf.extractall(target)
+        dirs[fmu.stem] = target
+    return dirs
+
+
+def in_process(scenario: Scenario, design, stop_time: float) -> np.ndarray:
+    """Signals of an in-process run of ``scenario``'s plant under ``design``."""
+    signals, _ = inprocess.simulate(scenario, design, stop_time, DT)
+    return signals
+
+
+#: how long the paper run of each variant is replayed: the whole 40 s, except paper-published, whose Python sqp
+#: solves (Problem 1, every h) make 40 s cost about 25 s here; its first 10 s hold 201 of them
+PAPER_STOP = {"corrected": 40.0, "paper": 40.0, "paper-published": 10.0}
+
+
+@pytest.fixture(scope="session")
+def paper_runs(sqp_scenario, sqp_designs) -> dict[str, np.ndarray]:
+    """The in-process paper run of each variant (sqp), ``PAPER_STOP`` long."""
+    return {v: in_process(sqp_scenario, d, PAPER_STOP[v]) for v, d in sqp_designs.items()}
+
+
+# ------------------------------------------------------------------ the controller FMU in fmpy
+class Controller:
+    """The native controller FMU in fmpy through the orchestrator's own ``Slave`` and ``Port`` (raw ctypes calls,
+    preallocated buffers), stepped at k * DT."""
+
+    def __init__(self, native_dir: Path, workdir: Path, name: str = "controller", variant: str = VARIANT):
+        self.slave = Slave(native_dir / "UnicycleController.fmu", name, workdir)
+        self.slave.start(0.0, {"variant": variant})
+        self.inputs = self.slave.port((*POSE, *REFERENCE), "in")
+        self.outputs = self.slave.port(OUTPUTS, "out")
+        self.inputs.bind()
+        self.outputs.bind()
+        self.k = 0
+
+    def drive(self, rows: np.ndarray) -> np.ndarray:
+        """Set each row (pose, reference), step, read v, omega and the diagnostics."""
+        out = []
+        for row in rows.tolist():
+            self.inputs.set(row)
+            self.slave.step(self.k * DT, DT)
+            self.k += 1
+            out.append(self.outputs.get())
+        return np.array(out, float)
+
+    def close(self):
+        self.slave.close()
+
+    def free_after_error(self):
+        """Free an instance in its error state (where fmi2Terminate is refused)."""
+        self.slave.fmu.freeInstance()
+        self.slave._instantiated = False
+
+
+def recorded(signals: np.ndarray, names) -> np.ndarray:
+    return np.column_stack([signals[n].astype(float) for n in names])
+
+
+def assert_same_as_law(fmu: np.ndarray, law: np.ndarray, atol: float) -> None:
+    """Every output equal to ``atol`` at every step, the wall time only where it is positive."""
+    assert fmu.shape == law.shape
+    j = OUTPUTS.index(WALL)
+    a, b = np.delete(fmu, j, axis=1), np.delete(law, j, axis=1)
+    bad = np.argwhere(~(np.abs(a - b) <= atol))
+    if bad.size:
+        k, c = bad[0]
+        names = [n for n in OUTPUTS if n != WALL]
+        pytest.fail(f"{len(bad)} differences; first at step {k} ({names[c]}): native {a[k, c]!r}, law {b[k, c]!r}")
+    assert np.array_equal(fmu[:, j] > 0, law[:, j] > 0), "the MPC did not solve at the same steps"
+
+
+def replay(native_dir: Path, workdir: Path, signals: np.ndarray, variant: str) -> np.ndarray:
+    ctrl = Controller(native_dir, workdir, variant=variant)
+    try:
+        return ctrl.drive(recorded(signals, (*POSE, *REFERENCE)))
+    finally:
+        ctrl.close()
+
+
+# ------------------------------------------------------------------ open loop: the FMU equals the law
+@pytest.mark.parametrize("variant", list(PAPER_STOP))
+def test_native_controller_equals_the_sqp_law_over_the_paper_run(native_dir, paper_runs, variant, tmp_path):
+    signals = paper_runs[variant]
+    fmu = replay(native_dir, tmp_path, signals, variant)
+    assert_same_as_law(fmu, recorded(signals, OUTPUTS), 1e-9)
+    calls, failures = signals["mpc_calls"][-1], signals["mpc_failures"][-1]
+    if variant == "corrected":  # the MPC in charge first, then the state feedback: both paths were compared
+        assert signals["mode"][0] == 1 and signals["mode"][-1] == 0 and calls > 50 and failures == 0
+    elif variant == "paper":  # E_f of (22) is empty: every MPC instant counted as infeasible
+        assert calls == failures > 0 and set(signals["mpc_status"][signals["mpc_calls"] > 0]) == {3}
+    else:  # the published numbers: Problem 1 attempted by the generated MPC at every instant
+        assert calls > 50 and np.count_nonzero(signals[WALL][signals["mpc_calls"] > 0] > 0) > 0
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_native_controller_equals_the_sqp_law_on_a_random_case(native_dir, sqp_scenario, sqp_designs, seed,
+                                                               tmp_path):
+    case = random_case(sqp_scenario, seed)
+    signals = in_process(case, sqp_designs[VARIANT], RANDOM_STOP)
+    fmu = replay(native_dir, tmp_path, signals, VARIANT)
+    assert_same_as_law(fmu, recorded(signals, OUTPUTS), 1e-9)
+    assert signals["mpc_calls"][-1] > 0
+
+
+# ------------------------------------------------------------------ closed loop
+def figures(summary: dict, path: str = "") -> dict:
+    """The summary's figures, flattened to {dotted key: value}, without the measured ones."""
+    flat = {}
+    for key, value in summary.items():
+        if key in MEASURED:
+            continue
+        if isinstance(value, dict):
+            flat.update(figures(value, f"{path}{key}."))
+        else:
+            flat[f"{path}{key}"] = value
+    return flat
+
+
+def assert_same_figures(got: dict, want: dict) -> None:
+    """Equal figures: numbers to 1e-9 (times on the step grid are rounded to it, so they are equal to the ms),
+    everything else exactly."""
+    a, b = figures(got), figures(want)
+    assert a.keys() == b.keys()
+    for key in a:
+        x, y = a[key], b[key]
+        if isinstance(x, float) and isinstance(y, (int, float)) and not isinstance(y, bool):
+            assert abs(x - y) <= 1e-9, (key, x, y)
+        else:
+            assert x == y, (key, x, y)
+
+
+def python_loop_at_master_times(scenario: Scenario, design, stop_time: float) -> np.ndarray:
+    """The closed loop of the Python law and ``plant_model`` as ``orchestrator.inprocess`` runs it, except that the
+    reference is sampled where a co-simulation master has the reference FMU: at t_(k-1) + h."""
+    law, ref = ControlLaw(design), scenario.reference()
+    plant = UnicyclePlant(scenario.pose0, scenario.d1, scenario.d2)
+    n = round(stop_time / DT)
+    rows = []
+    for k in range(n + 1):
+        t = k * DT
+        r = ref.sample(0.0 if k == 0 else (k - 1) * DT + DT)
+        rv, pose = (r.x, r.y, r.theta, r.v, r.omega), plant.pose
+        v, w, diag = law.step(t, pose, rv, DT)
+        rows.append((t, *pose, *rv, v, w, *diag.values()))
+        if k < n:
+            plant.step(t, DT, v, w)
+    return to_array(rows)
+
+
+@pytest.fixture(scope="session")
+def python_loop(sqp_scenario, sqp_designs) -> np.ndarray:
+    return python_loop_at_master_times(sqp_scenario, sqp_designs[VARIANT], sqp_scenario.stop_time)
+
+
+def assert_same_loop(got: np.ndarray, want: np.ndarray, scenario: Scenario) -> None:
+    """The same closed loop: every signal to 1e-9 (the solve time where positive) and the summary figures."""
+    assert got.size == want.size
+    for name in want.dtype.names:
+        if name != WALL:
+            diff = np.abs(got[name].astype(float) - want[name].astype(float))
+            assert diff.max() <= 1e-9, (name, int(np.argmax(diff)), float(diff.max()))
+    assert np.array_equal(got[WALL] > 0, want[WALL] > 0)
+    assert_same_figures(summarise(got, scenario, VARIANT, "fmpy", 0.0, DT),
+                        summarise(want, scenario, VARIANT, "in-process", 0.0, DT))
+
+
+def test_closed_loop_run_kind_native_gives_the_python_loop(native_dir, sqp_scenario, python_loop, tmp_path):
+    fmu_dir = shutil.copytree(native_dir, tmp_path / "fmus")  # run() may rebuild a stale folder: not the shared one
+    result = run(sqp_scenario, VARIANT, kind="native", fmu_dir=fmu_dir)
+    s = result.summary
+    assert s["fmu_kind"] == "native" and s["engine"] == "fmpy" and s["master"] == "gauss-seidel"
+    assert s["mpc"]["calls"] > 50 and s["tracking"]["tracked"] and s["constraints"]["satisfied"]
+    assert_same_loop(result.signals, python_loop, sqp_scenario)
+
+
+def test_c_loop_master_runs_the_native_fmus_without_python(native_dirs, sqp_scenario, python_loop, tmp_path):
+    """The C loop master, with an empty environment (no Python on PATH, no PYTHONHOME), runs the three native FMUs
+    40 s at 1 ms; its CSV is the Python loop's."""
+    from c_loop import compile_loop, run_loop
+
+    exe = compile_loop(tmp_path)
+    steps = round(sqp_scenario.stop_time / DT)
+    proc = run_loop(exe, native_dirs, steps, DT, tmp_path / "loop.csv")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    signals = read_csv(tmp_path / "loop.csv")
+    assert signals.size == steps + 1
+    assert_same_loop(signals, python_loop, sqp_scenario)
+
+
+# ------------------------------------------------------------------ FMU state
+def comparable(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    j = OUTPUTS.index(WALL)
+    return np.delete(rows, j, axis=1), rows[:, j] > 0
+
+
+def assert_identical(a: np.ndarray, b: np.ndarray) -> None:
+    (va, ta), (vb, tb) = comparable(a), comparable(b)
+    assert np.array_equal(va, vb), f"first difference in row {np.argwhere(va != vb)[0]}"
+    assert np.array_equal(ta, tb)
+
+
+@pytest.mark.parametrize("t_save", [1.0, 1.025, 5.0])
+def test_state_rollback_and_serialised_state_continue_bit_identically(native_dir, paper_runs, t_save, tmp_path):
+    inputs = recorded(paper_runs[VARIANT], (*POSE, *REFERENCE))
+    k0, k1 = round(t_save / DT), round((t_save + 1.0) / DT)
+    a = Controller(native_dir, tmp_path, "a")
+    a.drive(inputs[:k0])
+    fmu = a.slave.fmu
+    state = fmu.getFMUstate()
+    blob = fmu.serializeFMUstate(state)
+    first = a.drive(inputs[k0:k1])
+    fmu.setFMUstate(state)
+    a.k = k0
+    again = a.drive(inputs[k0:k1])
+    b = Controller(native_dir, tmp_path, "b")
+    b.drive(inputs[:3] * 0.5)  # another history, replaced by the state
+    b.slave.fmu.setFMUstate(b.slave.fmu.deSerializeFMUstate(blob))
+    b.k = k0
+    fresh = b.drive(inputs[k0:k1])
+    fmu.freeFMUstate(state)
+    a.close()
+    b.close()
+    assert_identical(first, again)
+    assert_identical(first, fresh)
+    mode, calls = first[:, OUTPUTS.index("mode")], first[:, OUTPUTS.index("mpc_calls")]
+    if t_save < 3.0:  # in the MPC phase: the warm start and the held command are part of the state
+        assert np.all(mode == 1) and calls[-1] > calls[0] and np.any(comparable(first)[1])
+    else:
+        assert np.all(mode == 0)
+
+
+# ------------------------------------------------------------------ bad input
+@pytest.mark.parametrize("t_bad,mode", [(1.01, 1), (5.0, 0)], ids=["mpc-mode", "feedback-mode"])
+@pytest.mark.parametrize("value", [math.nan, math.inf], ids=["nan", "inf"])
+def test_a_bad_input_is_an_error_naming_it(native_dir, paper_runs, t_bad, mode, value, tmp_path):
+    inputs = recorded(paper_runs[VARIANT], (*POSE, *REFERENCE))
+    ctrl = Controller(native_dir, tmp_path)
+    rows = ctrl.drive(inputs[:round(t_bad / DT)])
+    assert rows[-1, OUTPUTS.index("mode")] == mode
+    slave = ctrl.slave
+    vr = (ctypes.c_uint * 1)(slave.vars["theta"].valueReference)
+    slave.messages.clear()
+    assert slave.fmu.dll.fmi2SetReal(slave.fmu.component, vr, 1, (ctypes.c_double * 1)(value)) == ERROR
+    assert any("'theta'" in m and "finite" in m for m in slave.messages), slave.messages
+    assert slave.fmu.dll.fmi2DoStep(slave.fmu.component, ctrl.k * DT, DT, 1) == ERROR  # no step after an error
+    after = ctrl.outputs.get()
+    assert np.array_equal(after, rows[-1]) and all(math.isfinite(x) for x in after)
+    ctrl.free_after_error()
+
+
+def test_an_unknown_variant_is_an_error_naming_it(native_dir, tmp_path):
+    slave = Slave(native_dir / "UnicycleController.fmu", "controller", tmp_path)
+    with pytest.raises(FMUError, match="fmi2ExitInitializationMode") as err:
+        slave.start(0.0, {"variant": "foo"})
+    assert "'variant'" in str(err.value) and "'foo'" in str(err.value) and "must be one of" in str(err.value)
+    slave.fmu.freeInstance()
