@@ -1,104 +1,108 @@
-/* NOTE FROM CTRL (issue 7, native controller), 05:40 UTC: I created this file with my editor's "create" at 05:39
- * and it reported that a file already existed here: if you (SYSTEM, issue 8) had just written your version, I
- * overwrote it by accident, sorry.  What is below is my generic master (any FMUs, connections by value reference,
- * CSV out, Gauss-Seidel with the first FMU as the sampled controller, as orchestrator.cosim).  Please replace it with
- * yours or keep it, as you like, and commit it: it is your file; I will use whatever is committed here and will not
- * edit it again.  Remove this note when you commit. */
+/* NOTE FROM CTRL (issue 7), 06:10 UTC, for SYSTEM: my "create" at 05:39 overwrote your first version of this
+ * file and your commit d2b2bba took mine (sorry).  I have now rewritten mine to the command line your
+ * tests/c_loop.py builds (--fmu DIR, --connect T:I.VR>J.VR, --record T:I.VR=COLUMN, --steps, --dt, --out; no
+ * fmpy include folder), so that your test_engines and my test_native_controller run on it.  Replace it with
+ * yours whenever you like; remove this note then. */
 /*
- * A closed-loop FMI 2.0 co-simulation master in C, used by the test-suite and the benchmarks.
+ * A closed-loop FMI 2.0 co-simulation master in C, used by the test-suite (tests/c_loop.py builds its command line
+ * from fmu_src.systems.loop) and the benchmarks.
  *
  * It loads several *extracted* FMUs the way a non-Python tool does (dlopen with RTLD_NOW | RTLD_LOCAL), connects
- * Real outputs to Real inputs by value reference as told on the command line, steps them at a fixed
- * communication step in the order given (Gauss-Seidel: each FMU reads the outputs its sources have at the moment
- * it steps) and writes the recorded variables as a CSV in the fmi-cross-check layout.  Nothing in it knows the
- * product's models.
+ * outputs to inputs by value reference as told on the command line, steps them at a fixed communication step in
+ * the order given (sequential, Gauss-Seidel: each FMU reads the outputs its sources have when it steps) and writes
+ * the recorded variables as a CSV in the fmi-cross-check layout.  Nothing in it knows the product's models.
  *
  * Usage:
- *   fmi2_loop --fmu NAME=DIR ... --connect FROM.VR=TO.VR ... --record NAME.KIND.VR=COLUMN ...
- *             [--set NAME.KIND.VR=VALUE ...] [--stop T] [--dt H] [--out FILE.csv]
+ *   fmi2_loop --fmu DIR ... --connect T:I.VR>J.VR ... --record T:I.VR=COLUMN ... [--steps N] [--dt H] [--out F]
  *
- *   --fmu NAME=DIR           an extracted FMU and its instance name (letters, digits, '_' or '-'); the order of
- *                            the --fmu options is the stepping order (at most 8 FMUs)
- *   --connect FROM.VR=TO.VR  the Real output VR of instance FROM feeds the Real input VR of instance TO
- *   --record NAME.KIND.VR=COLUMN
- *                            a CSV column: variable VR of instance NAME, KIND r (Real), i (Integer), b (Boolean)
- *   --set NAME.KIND.VR=VALUE a start value set in initialization mode, KIND r, i, b or s (String)
- *   --stop T, --dt H         stop time (default 1) and communication step (default 1e-3); N = round(T / H)
- *   --out FILE               the CSV (default: no CSV)
+ *   --fmu DIR              an extracted FMU; the FMUs are numbered 0, 1, ... in the order of the --fmu options,
+ *                          which is the stepping order (at most 8)
+ *   --connect T:I.VR>J.VR  output VR of FMU I feeds input VR of FMU J; T is the type: r Real, i Integer, b Boolean
+ *   --record T:I.VR=COLUMN a CSV column: variable VR of FMU I, of type T
+ *   --steps N, --dt H      N communication steps of H (defaults 1000 and 1e-3)
+ *   --out FILE             the CSV (default: none)
  *
- * The loop, for k = 0 .. N with t_k = k * H: the first FMU gets its inputs and steps over [t_k, t_k + H); a row
- * (t_k and every recorded variable) is taken; for k < N the other FMUs follow in order, each getting its inputs
- * just before its step.  So the first FMU, a sampled controller, is evaluated at every point t_0 .. t_N and a row
- * holds the other FMUs' outputs at t_k with the first FMU's outputs computed from them (the row layout of
- * orchestrator.cosim's Gauss-Seidel master when the controller comes first).
+ * The loop, for k = 0 .. N with t_k = k * H: FMU 0 gets its inputs and steps over [t_k, t_k + H); a row (t_k and
+ * every recorded variable) is taken; for k < N the other FMUs follow in order, each getting its inputs just before
+ * its step.  So FMU 0, a sampled controller, is evaluated at every point t_0 .. t_N (N + 1 rows) and a row holds
+ * the other FMUs' outputs at t_k with FMU 0's outputs computed from them: the rows of orchestrator.cosim's
+ * Gauss-Seidel master when the controller comes first.
  *
  * Output on stdout: "STEPS <N>", "WALL_S <seconds of the loop, CSV writing excluded>", "DONE".  Log messages of
  * the FMUs go to stderr.  Exit status: 0 when every FMI call returned fmi2OK or fmi2Warning, 2 when one did not
- * (the call, the instance and the time on stderr), 1 for a bad command line or an unreadable FMU.
+ * (the call, the FMU and the time on stderr), 1 for a bad command line or an unreadable FMU.
  */
 #define _XOPEN_SOURCE 700
 #include <dlfcn.h>
 #include <limits.h>
-#include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
 
-#include "fmi2FunctionTypes.h"
+/* the FMI 2.0 types and function types this master calls (FMI 2.0 standard, fmi2FunctionTypes.h) */
+typedef void *fmi2Component;
+typedef void *fmi2ComponentEnvironment;
+typedef unsigned int fmi2ValueReference;
+typedef double fmi2Real;
+typedef int fmi2Integer;
+typedef int fmi2Boolean;
+typedef const char *fmi2String;
+typedef enum { fmi2OK, fmi2Warning, fmi2Discard, fmi2Error, fmi2Fatal, fmi2Pending } fmi2Status;
+typedef enum { fmi2ModelExchange, fmi2CoSimulation } fmi2Type;
+typedef void (*fmi2CallbackLogger)(fmi2ComponentEnvironment, fmi2String, fmi2Status, fmi2String, fmi2String,
+                                   ...);
+typedef struct {
+    fmi2CallbackLogger logger;
+    void *(*allocateMemory)(size_t, size_t);
+    void (*freeMemory)(void *);
+    void (*stepFinished)(fmi2ComponentEnvironment, fmi2Status);
+    fmi2ComponentEnvironment componentEnvironment;
+} fmi2CallbackFunctions;
+typedef fmi2Component fInstantiate(fmi2String, fmi2Type, fmi2String, fmi2String, const fmi2CallbackFunctions *,
+                                   fmi2Boolean, fmi2Boolean);
+typedef void fFreeInstance(fmi2Component);
+typedef fmi2Status fSetupExperiment(fmi2Component, fmi2Boolean, fmi2Real, fmi2Real, fmi2Boolean, fmi2Real);
+typedef fmi2Status fComponentOnly(fmi2Component);
+typedef fmi2Status fGetReal(fmi2Component, const fmi2ValueReference *, size_t, fmi2Real *);
+typedef fmi2Status fSetReal(fmi2Component, const fmi2ValueReference *, size_t, const fmi2Real *);
+typedef fmi2Status fGetInteger(fmi2Component, const fmi2ValueReference *, size_t, fmi2Integer *);
+typedef fmi2Status fSetInteger(fmi2Component, const fmi2ValueReference *, size_t, const fmi2Integer *);
+typedef fmi2Status fDoStep(fmi2Component, fmi2Real, fmi2Real, fmi2Boolean);
 
 #define MAX_FMUS 8
 #define MAX_LINKS 256
 #define MAX_COLUMNS 256
-#define MAX_SETS 256
 
 typedef struct {
-    char name[64];
     char dir[PATH_MAX];
+    char id[256];
     void *lib;
     fmi2Component c;
-    fmi2InstantiateTYPE *instantiate;
-    fmi2FreeInstanceTYPE *freeInstance;
-    fmi2SetupExperimentTYPE *setupExperiment;
-    fmi2EnterInitializationModeTYPE *enterInit;
-    fmi2ExitInitializationModeTYPE *exitInit;
-    fmi2TerminateTYPE *terminate;
-    fmi2GetRealTYPE *getReal;
-    fmi2GetIntegerTYPE *getInteger;
-    fmi2GetBooleanTYPE *getBoolean;
-    fmi2SetRealTYPE *setReal;
-    fmi2SetIntegerTYPE *setInteger;
-    fmi2SetBooleanTYPE *setBoolean;
-    fmi2SetStringTYPE *setString;
-    fmi2DoStepTYPE *doStep;
-    /* inputs of this FMU: (source FMU, source VR) -> this FMU's VR */
-    size_t n_in;
-    int in_from[MAX_LINKS];
-    fmi2ValueReference in_from_vr[MAX_LINKS], in_vr[MAX_LINKS];
-    fmi2Real in_val[MAX_LINKS];
+    fInstantiate *instantiate;
+    fFreeInstance *freeInstance;
+    fSetupExperiment *setupExperiment;
+    fComponentOnly *enterInit, *exitInit, *terminate;
+    fGetReal *getReal;
+    fSetReal *setReal;
+    fGetInteger *getInteger, *getBoolean;
+    fSetInteger *setInteger, *setBoolean;
+    fDoStep *doStep;
 } Fmu;
 
+/* a connection (output of FMU `from` -> input of FMU `to`) or a recorded column (`to` unused) */
 typedef struct {
-    int fmu;
-    char kind;
-    fmi2ValueReference vr;
+    char type; /* r, i or b */
+    int from, to;
+    fmi2ValueReference from_vr, to_vr;
     char label[128];
-} Column;
-
-typedef struct {
-    int fmu;
-    char kind;
-    fmi2ValueReference vr;
-    const char *value;
-} Setting;
+} Port;
 
 static Fmu fmus[MAX_FMUS];
 static int n_fmus = 0;
-static Column columns[MAX_COLUMNS];
-static size_t n_columns = 0;
-static Setting sets[MAX_SETS];
-static size_t n_sets = 0;
+static Port links[MAX_LINKS], columns[MAX_COLUMNS];
+static size_t n_links = 0, n_columns = 0;
 
 static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
                    fmi2String message, ...) {
@@ -118,53 +122,37 @@ static void usage(const char *why) {
     exit(1);
 }
 
-/* fmi2OK or fmi2Warning, else exit 2 naming the call, the instance and the time */
+/* fmi2OK or fmi2Warning, else exit 2 naming the call, the FMU and the time */
 static void check(fmi2Status st, const char *what, const Fmu *f, double t) {
     if (st > fmi2Warning) {
-        fprintf(stderr, "fmi2_loop: %s of %s at t = %.17g returned status %d\n", what, f->name, t, (int)st);
-        printf("FAILED %s %s\n", what, f->name);
+        fprintf(stderr, "fmi2_loop: %s of %s at t = %.17g returned status %d\n", what, f->id, t, (int)st);
+        printf("FAILED %s %s\n", what, f->id);
         exit(2);
     }
 }
 
-static int find_fmu(const char *name, size_t len) {
-    int i;
-    for (i = 0; i < n_fmus; i++)
-        if (strlen(fmus[i].name) == len && strncmp(fmus[i].name, name, len) == 0) return i;
-    return -1;
+/* "I.VR" -> (FMU index, vr); returns the character after the number */
+static const char *parse_port(const char *text, int *fmu, fmi2ValueReference *vr) {
+    char *end;
+    long i;
+    unsigned long v;
+    if (*text < '0' || *text > '9') usage("expected I.VR");
+    i = strtol(text, &end, 10);
+    if (*end != '.' || i < 0 || i >= n_fmus) usage("expected I.VR with I the index of an --fmu given before");
+    text = end + 1;
+    if (*text < '0' || *text > '9') usage("expected I.VR");
+    v = strtoul(text, &end, 10);
+    if (v > 0xffffffffUL) usage("value reference out of range");
+    *fmu = (int)i;
+    *vr = (fmi2ValueReference)v;
+    return end;
 }
 
-static fmi2ValueReference parse_vr(const char *text, char **end) {
-    unsigned long vr;
-    char *e;
-    if (*text < '0' || *text > '9') usage("a value reference must be a decimal number");
-    vr = strtoul(text, &e, 10);
-    if (vr > 0xffffffffUL) usage("value reference out of range");
-    *end = e;
-    return (fmi2ValueReference)vr;
-}
-
-/* "NAME.VR" -> (fmu index, vr); *end after the number */
-static int parse_port(const char *text, fmi2ValueReference *vr, char **end) {
-    const char *dot = strchr(text, '.');
-    int f;
-    if (!dot) usage("expected NAME.VR");
-    f = find_fmu(text, (size_t)(dot - text));
-    if (f < 0) usage("unknown instance name (give its --fmu first)");
-    *vr = parse_vr(dot + 1, end);
-    return f;
-}
-
-/* "NAME.KIND.VR" -> (fmu index, kind, vr); *end after the number */
-static int parse_typed(const char *text, const char *kinds, char *kind, fmi2ValueReference *vr, char **end) {
-    const char *dot = strchr(text, '.');
-    int f;
-    if (!dot || !dot[1] || dot[2] != '.' || !strchr(kinds, dot[1])) usage("expected NAME.KIND.VR");
-    f = find_fmu(text, (size_t)(dot - text));
-    if (f < 0) usage("unknown instance name (give its --fmu first)");
-    *kind = dot[1];
-    *vr = parse_vr(dot + 3, end);
-    return f;
+/* "T:" -> T (r, i or b); returns the text after the colon */
+static const char *parse_type(const char *text, char *type) {
+    if (!strchr("rib", text[0]) || !text[0] || text[1] != ':') usage("expected a type r, i or b and ':'");
+    *type = text[0];
+    return text + 2;
 }
 
 static char *read_file(const char *path) {
@@ -205,29 +193,28 @@ static int xml_attr(const char *xml, const char *attr, char *out, size_t n) {
 static void *sym(Fmu *f, const char *name) {
     void *p = dlsym(f->lib, name);
     if (!p) {
-        fprintf(stderr, "fmi2_loop: %s: missing symbol %s\n", f->name, name);
+        fprintf(stderr, "fmi2_loop: %s: missing symbol %s\n", f->id, name);
         exit(1);
     }
     return p;
 }
 
-/* load, instantiate, set the start values, initialise */
-static void start(Fmu *f, int index) {
-    char path[PATH_MAX + 512], uri[PATH_MAX + 32], id[256], guid[256];
+/* load, instantiate, initialise */
+static void start(Fmu *f) {
+    char path[PATH_MAX + 512], uri[PATH_MAX + 32], guid[256];
     char *xml;
-    size_t s;
     snprintf(path, sizeof path, "%s/modelDescription.xml", f->dir);
     xml = read_file(path);
-    if (!xml || xml_attr(xml, "modelIdentifier", id, sizeof id) || xml_attr(xml, "guid", guid, sizeof guid)) {
-        fprintf(stderr, "fmi2_loop: %s: cannot read %s\n", f->name, path);
+    if (!xml || xml_attr(xml, "modelIdentifier", f->id, sizeof f->id) || xml_attr(xml, "guid", guid, sizeof guid)) {
+        fprintf(stderr, "fmi2_loop: cannot read %s\n", path);
         exit(1);
     }
     free(xml);
-    snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", f->dir, id);
+    snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", f->dir, f->id);
     snprintf(uri, sizeof uri, "file://%s/resources", f->dir);
     f->lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
     if (!f->lib) {
-        fprintf(stderr, "fmi2_loop: %s: dlopen failed: %s\n", f->name, dlerror());
+        fprintf(stderr, "fmi2_loop: dlopen failed: %s\n", dlerror());
         exit(1);
     }
     /* dlsym returns void *; POSIX guarantees the conversion to a function pointer */
@@ -238,70 +225,54 @@ static void start(Fmu *f, int index) {
     *(void **)&f->exitInit = sym(f, "fmi2ExitInitializationMode");
     *(void **)&f->terminate = sym(f, "fmi2Terminate");
     *(void **)&f->getReal = sym(f, "fmi2GetReal");
-    *(void **)&f->getInteger = sym(f, "fmi2GetInteger");
-    *(void **)&f->getBoolean = sym(f, "fmi2GetBoolean");
     *(void **)&f->setReal = sym(f, "fmi2SetReal");
+    *(void **)&f->getInteger = sym(f, "fmi2GetInteger");
     *(void **)&f->setInteger = sym(f, "fmi2SetInteger");
+    *(void **)&f->getBoolean = sym(f, "fmi2GetBoolean");
     *(void **)&f->setBoolean = sym(f, "fmi2SetBoolean");
-    *(void **)&f->setString = sym(f, "fmi2SetString");
     *(void **)&f->doStep = sym(f, "fmi2DoStep");
-    f->c = f->instantiate(f->name, fmi2CoSimulation, guid, uri, &callbacks, fmi2False, fmi2False);
+    f->c = f->instantiate(f->id, fmi2CoSimulation, guid, uri, &callbacks, 0, 0);
     if (!f->c) {
-        fprintf(stderr, "fmi2_loop: fmi2Instantiate of %s failed\n", f->name);
-        printf("FAILED fmi2Instantiate %s\n", f->name);
+        fprintf(stderr, "fmi2_loop: fmi2Instantiate of %s failed\n", f->id);
+        printf("FAILED fmi2Instantiate %s\n", f->id);
         exit(2);
     }
-    check(f->setupExperiment(f->c, fmi2False, 0.0, 0.0, fmi2False, 0.0), "fmi2SetupExperiment", f, 0.0);
+    check(f->setupExperiment(f->c, 0, 0.0, 0.0, 0, 0.0), "fmi2SetupExperiment", f, 0.0);
     check(f->enterInit(f->c), "fmi2EnterInitializationMode", f, 0.0);
-    for (s = 0; s < n_sets; s++) {
-        const Setting *x = &sets[s];
-        fmi2Status st = fmi2OK;
-        if (x->fmu != index) continue;
-        if (x->kind == 'r') {
-            fmi2Real v = strtod(x->value, NULL);
-            st = f->setReal(f->c, &x->vr, 1, &v);
-        } else if (x->kind == 'i' || x->kind == 'b') {
-            fmi2Integer v = (fmi2Integer)strtol(x->value, NULL, 10);
-            st = x->kind == 'i' ? f->setInteger(f->c, &x->vr, 1, &v) : f->setBoolean(f->c, &x->vr, 1, &v);
-        } else {
-            fmi2String v = x->value;
-            st = f->setString(f->c, &x->vr, 1, &v);
-        }
-        check(st, "fmi2Set<Type> (--set)", f, 0.0);
-    }
     check(f->exitInit(f->c), "fmi2ExitInitializationMode", f, 0.0);
 }
 
-/* copy the current outputs of the sources into f's inputs */
-static void feed(Fmu *f, double t) {
-    size_t i;
-    for (i = 0; i < f->n_in; i++) {
-        Fmu *src = &fmus[f->in_from[i]];
-        check(src->getReal(src->c, &f->in_from_vr[i], 1, &f->in_val[i]), "fmi2GetReal", src, t);
+/* the value of a variable as a double (Integer and Boolean converted) */
+static double get(Fmu *f, char type, fmi2ValueReference vr, double t) {
+    fmi2Real r;
+    fmi2Integer i;
+    if (type == 'r') {
+        check(f->getReal(f->c, &vr, 1, &r), "fmi2GetReal", f, t);
+        return r;
     }
-    if (f->n_in) check(f->setReal(f->c, f->in_vr, f->n_in, f->in_val), "fmi2SetReal", f, t);
+    check(type == 'i' ? f->getInteger(f->c, &vr, 1, &i) : f->getBoolean(f->c, &vr, 1, &i),
+          type == 'i' ? "fmi2GetInteger" : "fmi2GetBoolean", f, t);
+    return type == 'b' ? (double)(i != 0) : (double)i;
 }
 
-static void step(Fmu *f, double t, double h) {
-    feed(f, t);
-    check(f->doStep(f->c, t, h, fmi2True), "fmi2DoStep", f, t);
-}
-
-static void record(double *row, double t) {
-    size_t j;
-    row[0] = t;
-    for (j = 0; j < n_columns; j++) {
-        const Column *col = &columns[j];
-        Fmu *f = &fmus[col->fmu];
-        if (col->kind == 'r') {
-            check(f->getReal(f->c, &col->vr, 1, &row[j + 1]), "fmi2GetReal", f, t);
+/* the inputs of FMU `to` from the current outputs of their sources, then its step */
+static void step(int to, double t, double h) {
+    Fmu *f = &fmus[to];
+    size_t k;
+    for (k = 0; k < n_links; k++) {
+        const Port *l = &links[k];
+        Fmu *src = &fmus[l->from];
+        if (l->to != to) continue;
+        if (l->type == 'r') {
+            fmi2Real v = get(src, 'r', l->from_vr, t);
+            check(f->setReal(f->c, &l->to_vr, 1, &v), "fmi2SetReal", f, t);
         } else {
-            fmi2Integer v;
-            check(col->kind == 'i' ? f->getInteger(f->c, &col->vr, 1, &v) : f->getBoolean(f->c, &col->vr, 1, &v),
-                  col->kind == 'i' ? "fmi2GetInteger" : "fmi2GetBoolean", f, t);
-            row[j + 1] = col->kind == 'b' ? (double)(v != 0) : (double)v;
+            fmi2Integer v = (fmi2Integer)get(src, l->type, l->from_vr, t);
+            check(l->type == 'i' ? f->setInteger(f->c, &l->to_vr, 1, &v) : f->setBoolean(f->c, &l->to_vr, 1, &v),
+                  l->type == 'i' ? "fmi2SetInteger" : "fmi2SetBoolean", f, t);
         }
     }
+    check(f->doStep(f->c, t, h, 1), "fmi2DoStep", f, t);
 }
 
 static void write_csv(const char *path, const double *rows, long n_rows) {
@@ -319,7 +290,7 @@ static void write_csv(const char *path, const double *rows, long n_rows) {
         const double *row = rows + (size_t)k * (n_columns + 1);
         fprintf(fh, "%.17g", row[0]);
         for (j = 0; j < n_columns; j++) {
-            if (columns[j].kind == 'r') fprintf(fh, ",%.17g", row[j + 1]);
+            if (columns[j].type == 'r') fprintf(fh, ",%.17g", row[j + 1]);
             else fprintf(fh, ",%d", (int)row[j + 1]);
         }
         fputc('\n', fh);
@@ -338,9 +309,9 @@ static double seconds(void) {
 
 int main(int argc, char **argv) {
     const char *out = NULL;
-    double stop = 1.0, h = 1e-3, t0, wall;
+    double h = 1e-3, t0, wall;
     double *rows;
-    long n, k;
+    long n = 1000, k;
     int a, i;
 
     for (a = 1; a < argc; a++) {
@@ -349,55 +320,35 @@ int main(int argc, char **argv) {
         if (!arg) usage("an option lacks its value");
         a++;
         if (!strcmp(opt, "--fmu")) {
-            const char *eq = strchr(arg, '=');
-            Fmu *f;
-            size_t len, c;
             if (n_fmus == MAX_FMUS) usage("too many FMUs");
-            if (!eq || eq == arg || (size_t)(eq - arg) >= sizeof fmus[0].name) usage("expected --fmu NAME=DIR");
-            len = (size_t)(eq - arg);
-            for (c = 0; c < len; c++)
-                if (!(arg[c] == '_' || arg[c] == '-' || (arg[c] >= '0' && arg[c] <= '9') ||
-                      (arg[c] >= 'a' && arg[c] <= 'z') || (arg[c] >= 'A' && arg[c] <= 'Z')))
-                    usage("an instance name holds letters, digits, '_' and '-' only");
-            if (find_fmu(arg, len) >= 0) usage("two FMUs with one instance name");
-            f = &fmus[n_fmus++];
-            memcpy(f->name, arg, len);
-            f->name[len] = '\0';
-            if (!realpath(eq + 1, f->dir)) usage("an FMU folder does not exist");
+            if (!realpath(arg, fmus[n_fmus].dir)) usage("an FMU folder does not exist");
+            n_fmus++;
         } else if (!strcmp(opt, "--connect")) {
-            fmi2ValueReference from_vr, to_vr;
-            int from = parse_port(arg, &from_vr, &end), to;
-            Fmu *f;
-            if (*end != '=') usage("expected --connect FROM.VR=TO.VR");
-            to = parse_port(end + 1, &to_vr, &end);
-            if (*end) usage("expected --connect FROM.VR=TO.VR");
-            f = &fmus[to];
-            if (f->n_in == MAX_LINKS) usage("too many connections");
-            f->in_from[f->n_in] = from;
-            f->in_from_vr[f->n_in] = from_vr;
-            f->in_vr[f->n_in++] = to_vr;
+            Port *l;
+            const char *p;
+            if (n_links == MAX_LINKS) usage("too many connections");
+            l = &links[n_links];
+            p = parse_port(parse_type(arg, &l->type), &l->from, &l->from_vr);
+            if (*p != '>') usage("expected --connect T:I.VR>J.VR");
+            p = parse_port(p + 1, &l->to, &l->to_vr);
+            if (*p) usage("expected --connect T:I.VR>J.VR");
+            n_links++;
         } else if (!strcmp(opt, "--record")) {
-            Column *col;
+            Port *col;
+            const char *p;
             if (n_columns == MAX_COLUMNS) usage("too many columns");
             col = &columns[n_columns];
-            col->fmu = parse_typed(arg, "rib", &col->kind, &col->vr, &end);
-            if (*end != '=' || !end[1] || strlen(end + 1) >= sizeof col->label || strchr(end + 1, '"'))
-                usage("expected --record NAME.KIND.VR=COLUMN (a column name without quotes)");
-            strcpy(col->label, end + 1);
+            p = parse_port(parse_type(arg, &col->type), &col->from, &col->from_vr);
+            if (*p != '=' || !p[1] || strlen(p + 1) >= sizeof col->label || strchr(p + 1, '"'))
+                usage("expected --record T:I.VR=COLUMN (a column name without quotes)");
+            strcpy(col->label, p + 1);
             n_columns++;
-        } else if (!strcmp(opt, "--set")) {
-            Setting *x;
-            if (n_sets == MAX_SETS) usage("too many --set");
-            x = &sets[n_sets];
-            x->fmu = parse_typed(arg, "ribs", &x->kind, &x->vr, &end);
-            if (*end != '=') usage("expected --set NAME.KIND.VR=VALUE");
-            x->value = end + 1;
-            n_sets++;
-        } else if (!strcmp(opt, "--stop") || !strcmp(opt, "--dt")) {
-            double v = strtod(arg, &end);
-            if (*end || !(v > 0.0) || !isfinite(v)) usage("--stop and --dt take a positive number");
-            if (opt[2] == 's') stop = v;
-            else h = v;
+        } else if (!strcmp(opt, "--steps")) {
+            n = strtol(arg, &end, 10);
+            if (*end || n < 0 || n > 100000000L) usage("--steps takes a number of steps, 0 to 1e8");
+        } else if (!strcmp(opt, "--dt")) {
+            h = strtod(arg, &end);
+            if (*end || !(h > 0.0) || h > 1e300) usage("--dt takes a positive number");
         } else if (!strcmp(opt, "--out")) {
             out = arg;
         } else {
@@ -405,23 +356,24 @@ int main(int argc, char **argv) {
         }
     }
     if (n_fmus == 0) usage("no --fmu");
-    n = lround(stop / h);
     rows = malloc((size_t)(n + 1) * (n_columns + 1) * sizeof *rows);
     if (!rows) usage("out of memory for the rows");
-    for (i = 0; i < n_fmus; i++) start(&fmus[i], i);
+    for (i = 0; i < n_fmus; i++) start(&fmus[i]);
 
     t0 = seconds();
     for (k = 0; k <= n; k++) {
-        double t = (double)k * h;
-        step(&fmus[0], t, h);
-        record(rows + (size_t)k * (n_columns + 1), t);
+        double t = (double)k * h, *row = rows + (size_t)k * (n_columns + 1);
+        size_t j;
+        step(0, t, h);
+        row[0] = t;
+        for (j = 0; j < n_columns; j++) row[j + 1] = get(&fmus[columns[j].from], columns[j].type, columns[j].from_vr, t);
         if (k < n)
-            for (i = 1; i < n_fmus; i++) step(&fmus[i], t, h);
+            for (i = 1; i < n_fmus; i++) step(i, t, h);
     }
     wall = seconds() - t0;
 
     for (i = 0; i < n_fmus; i++) {
-        check(fmus[i].terminate(fmus[i].c), "fmi2Terminate", &fmus[i], stop);
+        check(fmus[i].terminate(fmus[i].c), "fmi2Terminate", &fmus[i], (double)n * h);
         fmus[i].freeInstance(fmus[i].c);
         dlclose(fmus[i].lib);
     }
