@@ -439,11 +439,15 @@ def table_reference(t, x, y, periodic=False, name: str = "reference", label=None
         if not isinstance(values, (list, tuple)):
             raise ValueError(f"{name}.{column}: expected a list of numbers, got {_shown(values)}")
     check_waypoints(t, x, y, periodic, name, label)
-    table = Table(tuple(float(v) for v in t), tuple(float(v) for v in x), tuple(float(v) for v in y), periodic)
+    overflow = (f"{name}: the spline through the waypoints overflows (waypoint times too close together for the "
+                f"distances between them)")
+    try:
+        table = Table(tuple(float(v) for v in t), tuple(float(v) for v in x), tuple(float(v) for v in y), periodic)
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError):  # scipy: a singular system, or slopes not finite
+        raise ValueError(overflow) from None
     ext = table.span_extrema
     if ext is None or not all(math.isfinite(ext[k].value) for k in ("v_d_min", "v_d_max")):
-        raise ValueError(f"{name}: the spline through the waypoints overflows (waypoint times too close together for "
-                         f"the distances between them)")
+        raise ValueError(overflow)
     v_min, v_max = ext["v_d_min"], ext["v_d_max"].value
     if not v_min.value > _STOP * v_max:
         i = min(max(bisect_right(table._knot_list, v_min.t) - 1, 0), len(table.t) - 2)

@@ -17,6 +17,12 @@ from scipy.optimize import brentq
 
 from fmu_src.reference import Circle, FigureEight, reference_from_dict
 
+#: a closed lap of waypoints (kind "table", periodic): its knots at multiples of 2.5 s are >= 3 ms from the
+#: finite-difference points below, where w_d' jumps
+LAP = {"kind": "table", "t": [0.0, 2.5, 5.0, 7.5, 10.0, 12.5, 15.0, 17.5, 20.0],
+       "x": [1.2, 0.8, 0.0, -0.9, -1.2, -0.9, 0.0, 0.8, 1.2], "y": [0.0, 0.8, 1.0, 0.6, 0.0, -0.6, -1.0, -0.8, 0.0],
+       "periodic": True}
+
 GRID = 1e-3
 
 
@@ -113,7 +119,8 @@ def test_only_cells_holding_a_local_extremum_are_refined():
 
 
 @pytest.mark.parametrize("ref", [FigureEight(), FigureEight(ax=1.2, ay=0.8, wx=-0.1, wy=0.3),
-                                 Circle(radius=0.7, omega=-1.3, phase=0.4)], ids=["paper", "1:3", "circle"])
+                                 Circle(radius=0.7, omega=-1.3, phase=0.4), reference_from_dict(LAP)],
+                         ids=["paper", "1:3", "circle", "table"])
 def test_kinematics_derivatives_match_finite_differences(ref):
     t = np.linspace(0.3, 37.0, 97)
     h = 1e-5
@@ -201,7 +208,7 @@ def test_fuzz_any_parameters_give_a_value_error_or_bounds(kind, values):
 
 
 @pytest.mark.parametrize("spec", [{"kind": "figure_eight"}, {"kind": "circle", "radius": 1.2, "omega": -0.35},
-                                  {"kind": "figure_eight", "ax": 1.3, "ay": 0.7, "wx": 0.37, "wy": 0.11}])
+                                  {"kind": "figure_eight", "ax": 1.3, "ay": 0.7, "wx": 0.37, "wy": 0.11}, LAP])
 def test_a_long_jump_gives_the_heading_of_the_short_steps(spec):
     """theta_d at 1234.5 s reached in one jump (numpy chunks) equals, bit for bit, theta_d reached by 1 s steps
     (the scalar loop): the branch does not depend on the way there."""

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import scipy.interpolate  # noqa: F401 - a table reference imports it at first use: not inside a fuzz deadline
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from conftest import FUZZ_SCALE
@@ -611,6 +612,11 @@ _REFERENCE = st.one_of(
     st.fixed_dictionaries({"kind": st.just("figure_eight")}, optional={
         "ax": _F(-1.5, 1.5), "ay": _F(-1.5, 1.5), "wx": _F(-1.0, 1.0), "wy": _F(-1.0, 1.0), "cx": _F(-0.2, 0.2),
         "cy": _F(-0.2, 0.2)}),
+    st.integers(1, 7).flatmap(lambda n: st.fixed_dictionaries({
+        "kind": st.just("table"), "t": st.lists(_F(0.0, 45.0), min_size=n - 1, max_size=n - 1).map(
+            lambda t: [0.0, *sorted(t)]),
+        "x": st.lists(_F(-1.7, 1.7), min_size=n, max_size=n), "y": st.lists(_F(-1.7, 1.7), min_size=n, max_size=n)},
+        optional={"periodic": st.booleans()})),
 )
 _PERTURBATION = st.one_of(
     st.fixed_dictionaries({"kind": st.just("constant"), "value": _F(-1.2, 0.8)}),
