@@ -291,6 +291,14 @@ def test_an_unverified_design_is_carried_with_its_failing_checks(sqp_designs):
     assert '.failed_checks = "decay_vertex_1, odd \\"name\\"\\\\"' in block
 
 
+def test_the_scenario_name_cannot_end_the_header_comment(sqp_designs):
+    docs = {v: d.to_dict() for v, d in sqp_designs.items()}
+    for doc in docs.values():
+        doc["scenario"]["name"] = "x */ int injected; /* y"
+    text = header_text({v: type(sqp_designs[v]).from_dict(doc) for v, doc in docs.items()})
+    assert "x____int_injected____y" in text and "int injected;" not in text
+
+
 def test_the_header_needs_every_variant_under_its_name(sqp_designs):
     with pytest.raises(DesignHeaderError, match="^no design for the variant"):
         header_text({"corrected": sqp_designs["corrected"]})
