@@ -296,7 +296,7 @@ def test_the_scenario_name_cannot_end_the_header_comment(sqp_designs):
     for doc in docs.values():
         doc["scenario"]["name"] = "x */ int injected; /* y"
     text = header_text({v: type(sqp_designs[v]).from_dict(doc) for v, doc in docs.items()})
-    assert "x____int_injected____y" in text and "int injected;" not in text
+    assert "x____int_injected_____y" in text and "int injected;" not in text
 
 
 def test_the_header_needs_every_variant_under_its_name(sqp_designs):
