@@ -264,15 +264,16 @@ class Circle(_Reference):
 
 
 MAX_WAYPOINTS = 10_000
-"""Most waypoints of a table reference: a 10,000-line waypoint CSV is about 0.4 MB (under the scenario file limit)
-and its splines are checked in well under a second."""
+"""Most waypoints of a table reference: a 10,000-line waypoint CSV has 0.58 MB (under MAX_FILE_BYTES) and a 40 s
+scenario with it loads in 0.84 s, against 0.2 s with 10 to 1,000 waypoints, on the busy 2-core machine (load 10) of
+``python benchmarks/bench_table_reference.py``."""
 
 #: fewest waypoints: two make a straight line; a periodic table ends on its first point, so four give three corners
 MIN_WAYPOINTS = {False: 2, True: 4}
 #: v_d at or below this fraction of v_d,max is a stop (the scenario applies the same rule to every kind)
 _STOP = 1e-6
 #: a table is checked at construction on this many points per spline piece (plus each piece's two ends)
-_PIECE_POINTS = 32
+_PIECE_POINTS = 16
 #: a table that is not periodic is evaluated up to this fraction of its span beyond its end (hosts add step sizes)
 _END_TOL = 1e-9
 #: the columns of a waypoint table, in order
@@ -315,8 +316,7 @@ class Table(_Reference):
         self._knots = knots
         self._knot_list = knots.tolist()
         self._knot_set = frozenset(self._knot_list)
-        self._pieces = [tuple(self._c[:, i, 0].tolist()) + tuple(self._c[:, i, 1].tolist())
-                        for i in range(len(knots) - 1)]
+        self._pieces = np.concatenate([self._c[:, :, 0].T, self._c[:, :, 1].T], axis=1).tolist()
         self._span = float(knots[-1])
         self.finite = bool(np.all(np.isfinite(self._c)))
         self.end_time = math.inf if self.periodic else self._span
