@@ -2,7 +2,8 @@
 
 ``build_all`` designs all three controller variants (the controller FMU carries every design, its ``variant``
 parameter picks one, the requested variant being its start value), sets each FMU's parameter start values from
-the scenario and writes ``build-stamp.json`` beside the FMUs: the sources' digest, the scenario, the variant,
+the scenario (a table reference's waypoints go into the reference FMU's resources instead: ``reference_resources``)
+and writes ``build-stamp.json`` beside the FMUs: the sources' digest, the scenario, the variant,
 ``allow_unverified`` and the SHA-256 of each FMU file.  ``ensure_built`` rebuilds only when the stamp does not match
 the current sources, scenario, variant and ``allow_unverified``, or an FMU file is not the one built (missing,
 corrupt, swapped).  Beside the FMUs it writes the loop's system files (``fmu_src.systems``: ``UnicycleLoop.ssp``,
