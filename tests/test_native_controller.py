@@ -22,6 +22,7 @@
 from __future__ import annotations
 
 import ctypes
+import json
 import math
 import shutil
 import warnings
@@ -339,3 +340,32 @@ def test_an_unknown_variant_is_an_error_naming_it(native_dir, tmp_path):
         slave.start(0.0, {"variant": "foo"})
     assert "'variant'" in str(err.value) and "'foo'" in str(err.value) and "must be one of" in str(err.value)
     slave.fmu.freeInstance()
+
+
+# ------------------------------------------------------------------ the command line and the API
+def test_cli_run_kind_native_uses_the_native_fmus(native_dir, sqp_scenario, tmp_path):
+    from conftest import scenario_toml
+
+    from orchestrator.cli import main
+
+    toml = tmp_path / "paper-sqp.toml"
+    toml.write_text(scenario_toml(sqp_scenario.to_dict()))
+    fmu_dir = shutil.copytree(native_dir, tmp_path / "fmus")
+    assert packaging("native").is_current(Scenario.load(toml), VARIANT, fmu_dir)  # so the run builds nothing
+    out = tmp_path / "res"
+    assert main(["run", "--kind", "native", "--scenario", str(toml), "--fmu-dir", str(fmu_dir), "--stop-time",
+                 "0.2", "--out", str(out), "--quiet"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["fmu_kind"] == "native" and summary["engine"] == "fmpy" and summary["samples"] == 201
+
+
+def test_kind_needs_the_fmus_and_must_be_known(capsys):
+    from orchestrator.api import UsageError
+    from orchestrator.cli import main
+
+    assert main(["run", "--kind", "native", "--in-process", "--quiet"]) == 2
+    assert "--kind native" in capsys.readouterr().err
+    with pytest.raises(UsageError, match="kind must be one of python, native"):
+        run("paper", kind="c")
+    with pytest.raises(UsageError, match="needs the fmpy engine"):
+        run("paper", engine="in-process", kind="native")
