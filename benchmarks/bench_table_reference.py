@@ -25,9 +25,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from machine import machine  # noqa: E402
+from machine import machine
 
-from fmu_src.scenario import Scenario  # noqa: E402
+from fmu_src.scenario import Scenario
 
 
 def best_of(repeat: int, call) -> tuple[float, object]:
@@ -70,7 +70,7 @@ def main() -> None:
             (folder / "waypoints.csv").write_text("\n".join(lines) + "\n")
             (folder / "scenario.toml").write_text(lap.replace('file = "lap.csv"', 'file = "waypoints.csv"')
                                                   .replace("periodic = true", "periodic = false"))
-            seconds, sc = best_of(args.repeat, lambda: Scenario.from_toml(folder / "scenario.toml"))
+            seconds, sc = best_of(args.repeat, lambda path=folder / "scenario.toml": Scenario.from_toml(path))
             results.append({"case": f"table_{n}_waypoints", "csv_bytes": (folder / "waypoints.csv").stat().st_size,
                             "load_s": round(seconds, 6),
                             "reference_s": round(best_of(args.repeat, sc.reference)[0], 6),

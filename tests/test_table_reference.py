@@ -19,7 +19,7 @@ import pytest
 from conftest import fmi2_callbacks, scenario_toml
 from scipy.interpolate import CubicSpline
 
-from fmu_src.reference import MAX_WAYPOINTS, Table, parse_waypoints, reference_from_dict
+from fmu_src.reference import MAX_WAYPOINTS, parse_waypoints, reference_from_dict
 from fmu_src.scenario import MAX_FILE_BYTES, Scenario, ScenarioError
 
 # an open path (natural ends) and a closed lap (periodic), both inside |x|, |y| <= 1.6 at speeds like the paper's
@@ -231,7 +231,7 @@ def test_a_waypoint_file_is_read_relative_to_the_scenario_and_copied_in(tmp_path
     ("0,1,0\n1,1.5,0\n2,1.5,1\n3,1,1\n",
      r"^reference\.periodic: a periodic table must end on its first waypoint .*\(reference\.file: .*lap\.csv\)$"),
     ("t,x,y\n0,1.2,0\n" + "".join(f"{k},{1.2 * math.cos(k / 40)},{math.sin(k / 40)}\n" for k in range(1, 99999)),
-     r"lap\.csv: is larger than 1000000 bytes \(MAX_FILE_BYTES\)"),
+     rf"lap\.csv: is larger than {MAX_FILE_BYTES} bytes \(MAX_FILE_BYTES\)"),
 ])
 def test_a_bad_waypoint_file_is_refused_naming_the_file_and_line(tmp_path, csv_text, message):
     path = _lap_toml(tmp_path, csv_text)
@@ -348,7 +348,7 @@ def test_the_reference_fmu_equals_the_in_process_reference_to_1e_12(reference_fm
     fmu = _Instance(folder)
     fmu.fmu.exitInitializationMode()
     ref = sc.reference()
-    h, n = 0.01, int(round(stop_time / 0.01))
+    h, n = 0.01, round(stop_time / 0.01)
     worst = 0.0
     try:
         for k in range(n + 1):
