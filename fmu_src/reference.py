@@ -461,14 +461,14 @@ def parse_waypoints(text: str, where: str) -> tuple[list[float], list[float], li
     """The columns t [s], x [m], y [m] of a waypoint CSV and the line number of each waypoint.
 
     One waypoint a line, ``t,x,y`` (comma separated); an optional first line ``t,x,y`` names the columns; blank
-    lines and lines starting with ``#`` are skipped.  A line that is not three finite numbers, more than
+    lines and lines starting with ``#`` are skipped, and so is a byte-order mark (spreadsheets write one).  A line that is not three finite numbers, more than
     ``MAX_WAYPOINTS`` waypoints or none raise ``ValueError`` "<where>: line <n>: ...".  The waypoints themselves
     are checked by ``table_reference``.
     """
     columns: tuple[list[float], list[float], list[float]] = ([], [], [])
     lines: list[int] = []
     header_allowed = True
-    reader = csv.reader(io.StringIO(text, newline=""))
+    reader = csv.reader(io.StringIO(text.removeprefix("\ufeff"), newline=""))
     try:
         for row in reader:
             n = reader.line_num

@@ -270,6 +270,7 @@ def test_a_waypoint_file_and_inline_waypoints_together_are_refused(tmp_path):
 
 def test_parse_waypoints_takes_a_header_only_first():
     assert parse_waypoints("0,1,2\n1,2,3\n", "f") == ([0.0, 1.0], [1.0, 2.0], [2.0, 3.0], [1, 2])
+    assert parse_waypoints("\ufefft,x,y\r\n0,1,2\r\n", "f") == ([0.0], [1.0], [2.0], [2])  # a spreadsheet's CSV
     with pytest.raises(ValueError, match=r"^f: line 2: t = 't' is not a number"):
         parse_waypoints("0,1,2\nt,x,y\n", "f")
 
