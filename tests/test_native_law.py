@@ -3,11 +3,12 @@
 in-process Python law with the sqp solver (the solver the native MPC runs).
 
 * Open loop: the native law is fed the poses and references of an in-process closed-loop run of the Python law and
-  must give its v, omega and every diagnostic to 1e-9 (relative above 1: the paper predictor reaches 1e32) at every
-  step, ``mpc_solve_time`` (a measured wall time) only where it is positive: the 40 s paper run of each variant,
-  and 20 random cases (``tests/cases.py``, corrected, 20 s each) run with the paper scenario's design (a design
-  depends on the start pose only through the initial predictor box, which the corrected law re-initialises at its
-  first step; both sides use the same design, so the comparison is exact all the same, and one library serves).
+  must give its v, omega and every diagnostic at every step, to the last bit (the issue asks 1e-9; the C law follows
+  the Python law's order of operations), ``mpc_solve_time`` (a measured wall time) only where it is positive:
+  the 40 s paper run of each variant, and 20 random cases (``tests/cases.py``, corrected, 20 s each) run with
+  the paper scenario's design (a design depends on the start pose only through the initial predictor box, which
+  the corrected law re-initialises at its first step; both sides use the same design, so the comparison is exact
+  all the same, and one library serves).
 * Bad inputs are refused with a message naming the value, the state unchanged; reset restores the initial
   behaviour; a copy of the flat state continues identically in another instance; a state that cannot be one is
   refused.
@@ -154,11 +155,11 @@ def paper_runs(sqp_scenario, sqp_designs) -> dict[str, np.ndarray]:
     return {v: in_process(sqp_scenario, d, sqp_scenario.stop_time) for v, d in sqp_designs.items()}
 
 
-def assert_same(native: np.ndarray, law: np.ndarray, tol: float = 1e-9) -> None:
-    """Every output to ``tol`` (relative above 1) at every step; the wall time positive at the same steps."""
+def assert_same(native: np.ndarray, law: np.ndarray) -> None:
+    """Every output equal at every step (the same doubles); the wall time positive at the same steps."""
     assert native.shape == law.shape
     a, b = np.delete(native, WALL, axis=1), np.delete(law, WALL, axis=1)
-    bad = np.argwhere(~(np.abs(a - b) <= tol * np.maximum(1.0, np.abs(b))))
+    bad = np.argwhere(a != b)
     if bad.size:
         k, c = bad[0]
         name = [n for i, n in enumerate(OUTPUTS) if i != WALL][c]
@@ -169,12 +170,12 @@ def assert_same(native: np.ndarray, law: np.ndarray, tol: float = 1e-9) -> None:
 # ------------------------------------------------------------------ open loop: native == Python
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_native_law_equals_the_sqp_law_over_the_40_s_paper_run(make_law, paper_runs, variant):
-    """To the last bit, more than the 1e-9 asked: law.c evaluates every expression in the Python law's order
+    """To the last bit (the 1e-9 asked is met a fortiori): law.c evaluates every expression in the Python law's order
     (fmu_src.law: plain left-to-right sums, no numpy BLAS, no math.hypot) without fused multiply-adds, with the
     libm the Python law calls, and the generated MPC equals casadi's sqp to the bit on these solves."""
     signals = paper_runs[variant]
     native = make_law(variant).drive(columns(signals, (*POSE, *REFERENCE)))
-    assert_same(native, columns(signals, OUTPUTS), tol=0.0)
+    assert_same(native, columns(signals, OUTPUTS))
     status = set(signals["mpc_status"].tolist())
     if variant == "corrected":  # MPC solves held, then the state feedback: both paths compared
         assert signals["mode"][0] == 1 and signals["mode"][-1] == 0 and 1 in status
@@ -187,7 +188,8 @@ def test_native_law_equals_the_sqp_law_over_the_40_s_paper_run(make_law, paper_r
 @pytest.mark.parametrize("seed", SEEDS)
 def test_native_law_equals_the_sqp_law_on_a_random_case(make_law, sqp_scenario, sqp_designs, seed):
     signals = in_process(random_case(sqp_scenario, seed), sqp_designs["corrected"], RANDOM_STOP)
-    assert_same(make_law("corrected").drive(columns(signals, (*POSE, *REFERENCE))), columns(signals, OUTPUTS))
+    native = make_law("corrected").drive(columns(signals, (*POSE, *REFERENCE)))
+    assert_same(native, columns(signals, OUTPUTS))
     assert signals["mpc_calls"][-1] > 0
 
 
