@@ -311,7 +311,7 @@ class Table(_Reference):
         with np.errstate(all="ignore"):
             spline = CubicSpline(knots, np.column_stack([self.x, self.y]).astype(float),
                                  bc_type="periodic" if self.periodic else "natural")
-        # piece i: x_d = ((a s + b) s + c) s + d with s = t - t_i; _c[:, i, 0] = (a, b, c, d) of x_d, [:, i, 1] of y_d
+        # piece i: x_d = ((x3 s + x2) s + x1) s + x0 with s = t - t_i; _c[:, i, 0] = (x3, x2, x1, x0), [:, i, 1] of y_d
         self._c = np.ascontiguousarray(spline.c)
         self._knots = knots
         self._knot_list = knots.tolist()
@@ -363,7 +363,7 @@ class Table(_Reference):
             elif not -_END_TOL * span <= t <= span * (1.0 + _END_TOL):
                 raise self._outside(t)
             i = min(max(bisect_right(self._knot_list, t) - 1, 0), len(self._pieces) - 1)
-            ax, bx, cx, dx, ay, by, cy, dy = self._pieces[i]
+            x3, x2, x1, x0, y3, y2, y1, y0 = self._pieces[i]
             s = t - self._knot_list[i]
         else:
             if self.periodic:
@@ -371,18 +371,19 @@ class Table(_Reference):
             elif t.size and not (np.min(t) >= -_END_TOL * span and np.max(t) <= span * (1.0 + _END_TOL)):
                 raise self._outside(float(np.max(t)) if np.max(t) > span else float(np.min(t)))
             i = np.clip(np.searchsorted(self._knots, t, side="right") - 1, 0, len(self._pieces) - 1)
-            (ax, ay), (bx, by), (cx, cy), (dx, dy) = (np.moveaxis(self._c[k, i], -1, 0) for k in range(4))
+            (x3, y3), (x2, y2), (x1, y1), (x0, y0) = (np.moveaxis(self._c[k, i], -1, 0) for k in range(4))
             s = t - self._knots[i]
-        return (((ax * s + bx) * s + cx) * s + dx, ((ay * s + by) * s + cy) * s + dy,
-                (3.0 * ax * s + 2.0 * bx) * s + cx, (3.0 * ay * s + 2.0 * by) * s + cy,
-                6.0 * ax * s + 2.0 * bx, 6.0 * ay * s + 2.0 * by, 6.0 * ax + 0.0 * s, 6.0 * ay + 0.0 * s)
+        return (((x3 * s + x2) * s + x1) * s + x0, ((y3 * s + y2) * s + y1) * s + y0,
+                (3.0 * x3 * s + 2.0 * x2) * s + x1, (3.0 * y3 * s + 2.0 * y2) * s + y1,
+                6.0 * x3 * s + 2.0 * x2, 6.0 * y3 * s + 2.0 * y2, 6.0 * x3 + 0.0 * s, 6.0 * y3 + 0.0 * s)
 
     def to_dict(self) -> dict:
         return {"kind": "table", "t": list(self.t), "x": list(self.x), "y": list(self.y), "periodic": self.periodic}
 
 
 def _shown(value) -> str:
-    """A value for a message: a float as it is, else its type (an int here is one beyond the float range)."""
+    """A waypoint value that is not a finite number, for a message: a float as it is, else its type (an int is
+    one beyond the float range)."""
     if isinstance(value, float):
         return reprlib.repr(value)
     if isinstance(value, int) and not isinstance(value, bool):
@@ -434,10 +435,10 @@ def table_reference(t, x, y, periodic=False, name: str = "reference", label=None
     or stops (v_d <= 1e-6 v_d,max) anywhere on the table's span (its first lap if periodic) raises ``ValueError``:
     a path that turns back between two waypoints stops there."""
     if not isinstance(periodic, bool):
-        raise ValueError(f"{name}.periodic: expected true or false, got {_shown(periodic)}")
+        raise ValueError(f"{name}.periodic: expected true or false, got {reprlib.repr(periodic)}")
     for column, values in zip(COLUMNS, (t, x, y)):
         if not isinstance(values, (list, tuple)):
-            raise ValueError(f"{name}.{column}: expected a list of numbers, got {_shown(values)}")
+            raise ValueError(f"{name}.{column}: expected a list of numbers, got {reprlib.repr(values)}")
     check_waypoints(t, x, y, periodic, name, label)
     overflow = (f"{name}: the spline through the waypoints overflows (waypoint times too close together for the "
                 f"distances between them)")
