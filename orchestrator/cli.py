@@ -147,6 +147,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="FMUs to build: python (pythonfmu, default) or native (C, no Python at run time)")
     p.add_argument("--out-dir", default=_DefaultFolder("build/fmus"),
                    help="where the FMUs are written (default: build/fmus, build/fmus-native with --kind native)")
+    p.add_argument("--cross-check", metavar="DIR", help="also write fmi-cross-check artifacts of the FMUs into DIR "
+                                                       "(fmus/2.0/cs/linux64/unicycle-cosim/<version>/<Model>/)")
 
     p = sub.add_parser("run", help="run the closed loop (FMU co-simulation by default)")
     _add_common(p)
@@ -295,11 +297,22 @@ def _build(args, stop: Stop) -> int:
         args.out_dir = str(DEFAULT_FMU_DIRS[args.kind])
     sc = resolve_scenario(args.scenario, args.mpc_solver)
     Staged(args.out_dir, "FMU folder").check()  # a refusal comes before the step line
+    if args.cross_check:
+        Staged(args.cross_check, "cross-check folder").check()
     kind = " native" if args.kind == "native" else ""
     with _step(args.quiet, f"building the{kind} FMUs into {args.out_dir}/"):
         paths = build_all(sc, args.variant, Path(args.out_dir), allow_unverified=args.allow_unverified, stop=stop)
     for p in paths:
         print(p)
+    if args.cross_check:
+        from .crosscheck import write_cross_check
+
+        with _step(args.quiet, f"writing the cross-check artifacts into {args.cross_check}/"):
+            verdicts = write_cross_check(sc, args.variant, args.out_dir, args.cross_check, kind=args.kind)
+        for model, passed in verdicts.items():
+            print(f"{args.cross_check}: {model} {'passed' if passed else 'did NOT pass our replay'}")
+        if not all(verdicts.values()):
+            return EXIT_FAILURE
     return EXIT_OK
 
 

@@ -73,8 +73,8 @@ class _Stop(Exception):
 
 @dataclass
 class Outcome:
-    """One check of one FMU: ``PASS``, ``FAIL`` (``messages``: the problems, one line each) or ``SKIP``
-    (``messages``: the reason)."""
+    """One check of one FMU: ``PASS`` (``messages``: notes, if any), ``FAIL`` (``messages``: the problems, one line
+    each) or ``SKIP`` (``messages``: the reason)."""
 
     status: str
     messages: list = field(default_factory=list)
@@ -212,6 +212,9 @@ def _run(fmu_dir: Path, scratch: Path, outcomes: dict):
             message = f"10-step run in fmpy failed: {message}"
         elif r["status"] == "fail":
             message = f"{name} failed: {message}"
+        if r["status"] == "pass" and name in ("state round trip", "reset") and result.get("unreproducible"):
+            message = ("passed; not compared, as two fresh runs of the FMU differ in them: "
+                       f"{', '.join(result['unreproducible'])}")
         outcomes[name] = Outcome({"pass": PASS, "fail": FAIL, "skip": SKIP}[r["status"]],
                                  [message] if message else [])
     running = result.get("running")
@@ -234,7 +237,8 @@ def _run(fmu_dir: Path, scratch: Path, outcomes: dict):
                                                      "check"]))
     if outcomes.get("short run", Outcome(FAIL)).status != PASS:
         return None
-    return result.get("outputs")
+    unreproducible = set(result.get("unreproducible", ()))  # e.g. a measured wall time: not compared by hosts
+    return {n: v for n, v in result.get("outputs", {}).items() if n not in unreproducible}
 
 
 def _unpack(path: Path, target: Path) -> tuple[Path, bytes]:
