@@ -255,7 +255,7 @@ class Campaign:
                     "phase": p["phase"].draw(rng)}
         low, high = sorted((p["range"].draw(rng), p["range"].draw(rng)))
         return {"kind": kind, "low": low, "high": high, "hold": p["hold"].draw(rng),
-                "seed": int(rng.integers(0, 2 ** 63 - 1))}
+                "seed": int(rng.integers(0, 2 ** 31))}  # an FMI Integer parameter of the plant FMU: 32 bits
 
     def _reference(self, rng: np.random.Generator) -> dict:
         kinds = [k for k in REFERENCE_KINDS if k in self.reference]

@@ -275,7 +275,8 @@ def _parse(column: str, cell: str):
 
 
 def read_table(path: Path) -> list[dict]:
-    """The rows of a table written by ``write_table`` (format from the suffix), as dicts without empty cells."""
+    """The rows of a table written by ``write_table`` (format from the suffix), as dicts of every column (None in
+    an empty cell)."""
     if path.suffix == ".parquet":
         import pyarrow.parquet as pq
 
@@ -285,7 +286,7 @@ def read_table(path: Path) -> list[dict]:
             reader = csv.reader(fh)
             cols = next(reader)
             rows = [dict(zip(cols, map(_parse, cols, cells))) for cells in reader]
-    return [{k: v for k, v in r.items() if v is not None} for r in rows]
+    return rows
 
 
 def write_file(folder: Path, name: str, write) -> None:
@@ -296,9 +297,9 @@ def write_file(folder: Path, name: str, write) -> None:
 
 
 # ----------------------------------------------------------------------------------------------- the report
-def reproducer_text(campaign: Campaign, row: dict) -> str:
-    """A scenario TOML that reruns ``row``'s case alone (``unicycle-cosim run --scenario``)."""
-    name = reproducer_name(row)
+def reproducer_text(campaign: Campaign, row: dict, shown: str) -> str:
+    """A scenario TOML that reruns ``row``'s case alone (``unicycle-cosim run --scenario``); ``shown`` is the path
+    of the file as the command in its header names it."""
     def since(thr):
         at = row[f"tracking.settling_time_{thr:g}"]
         return "never" if at is None else f"from {at:g} s"
@@ -307,19 +308,20 @@ def reproducer_text(campaign: Campaign, row: dict) -> str:
                                 f"final error norm {row['tracking.final_error_norm']:.6g}, below 0.05 "
                                 f"{since(0.05)}, below 0.01 {since(0.01)}")
     header = (f"Case {row['case']} of campaign {campaign.name} (seed {campaign.seed}), variant {row['variant']}, "
-              f"engine {row['engine']}.\n{what}\nRerun it alone: {run_command(row, 'reproducers/' + name)}")
+              f"engine {row['engine']}.\n{what}\nRerun it alone: {run_command(row, shown)}")
     return toml_text(campaign.scenario_dict(row["case"]), header=header)
 
 
 def write_reproducers(folder: Path, campaign: Campaign, rows: list[dict]) -> dict[tuple, str]:
     """The folder ``reproducers/`` with a scenario TOML for every case that is not ``ok``, replaced as a whole;
-    returns (case, variant) -> path relative to ``folder``."""
-    failing = [r for r in rows if r["outcome"] != "ok"]
+    returns (case, variant) -> its path (``folder`` as given / reproducers / name)."""
     paths = {}
     with Staged(folder / "reproducers", "reproducers folder") as tmp:
-        for r in failing:
-            (tmp / reproducer_name(r)).write_text(reproducer_text(campaign, r))
-            paths[(r["case"], r["variant"])] = f"reproducers/{reproducer_name(r)}"
+        for r in rows:
+            if r["outcome"] != "ok":
+                shown = str(Path(folder) / "reproducers" / reproducer_name(r))
+                (tmp / reproducer_name(r)).write_text(reproducer_text(campaign, r, shown))
+                paths[(r["case"], r["variant"])] = shown
     return paths
 
 

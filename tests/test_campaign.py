@@ -280,7 +280,7 @@ def test_the_table_reads_back_exactly(tmp_path, fmt):
     newlines, numbers in text columns, missing) comes back from the table file; CSV is the fallback without pyarrow."""
     path = tmp_path / R.TABLE_NAMES[fmt]
     R.write_table(ROWS, path, fmt)
-    back = R.read_table(path)
+    back = [{k: v for k, v in r.items() if v is not None} for r in R.read_table(path)]
     expected = [{k: v for k, v in r.items() if v is not None} for r in ROWS]
     expected[2]["maybe"] = 3.0
     for got, want in zip(back, expected):
