@@ -5,7 +5,8 @@ in-process engine.
     python benchmarks/bench_mpc_solvers.py [--cases 20] [--json out.json]
 
 Per solver: MPC solve time median / p95 / max over every solve of every run (failed ones included), the failed
-solves, the runs whose constraints held, and the tracking figures of each run (final error norm, settling times
+solves and the solver's statuses, its iterations (median, max), for sqp the share of the solve time spent in the QPs
+(``stats()["t_wall_QP"]``), the runs whose constraints held, and the tracking figures of each run (final error norm, settling times
 below 0.05 and 0.01).  Then every sqp solve is replayed in the generated C (``fmu_src.native.mpc_codegen``,
 compiled with ``compile_shared``), from the same parameter and warm start, through ``mpc.h``: its solve time
 (``unicycle_mpc_last_solve_time``), whether its verdict is the Python one, and the largest difference of the
@@ -64,8 +65,10 @@ class Recorder:
         def recording(mpc, p, lbg=None, ubg=None):
             before = mpc.warm_start()
             out = recorder._run(mpc, p, lbg, ubg)
+            stats = mpc.solver_function.stats()
             recorder.solves.append({"p": np.array(p, float), "before": before, "status": out[1],
-                                    "success": out[2], "time_s": out[3], "after": mpc.warm_start()})
+                                    "success": out[2], "time_s": out[3], "after": mpc.warm_start(),
+                                    "iterations": stats["iter_count"], "qp_time_s": stats.get("t_wall_QP")})
             return out
 
         mpc_module._MPCBase._run = recording
@@ -148,9 +151,16 @@ def replay_in_c(cases, sqp: dict, folder: Path) -> dict:
 def summarise(result: dict) -> dict:
     rows, solves = result["rows"], result["solves"]
     finals = [r["final_error_norm"] for r in rows]
+    statuses = {}
+    for s in solves:
+        statuses[s["status"]] = statuses.get(s["status"], 0) + 1
+    qp = [s["qp_time_s"] for s in solves if s["qp_time_s"] is not None]
     return {
         "solve_time": _stats_ms([s["time_s"] for s in solves]),
-        "solves": len(solves), "failed_solves": sum(not s["success"] for s in solves),
+        "solves": len(solves), "failed_solves": sum(not s["success"] for s in solves), "statuses": statuses,
+        "iterations_median_max": [float(np.median([s["iterations"] for s in solves])),
+                                  max(s["iterations"] for s in solves)],
+        "qp_share_of_solve_time": round(sum(qp) / sum(s["time_s"] for s in solves), 3) if qp else None,
         "runs_with_failures": sum(r["mpc_failures"] > 0 for r in rows),
         "runs_satisfied": sum(r["satisfied"] for r in rows), "runs": len(rows),
         "final_error_norm_max": max(finals), "final_error_norm_median": float(np.median(finals)),
