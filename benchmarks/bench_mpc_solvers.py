@@ -30,15 +30,14 @@ from machine import machine  # benchmarks/machine.py, beside this script
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
-from cases import random_case  # noqa: E402  (tests/cases.py: the seeded random cases the tests use)
+from cases import random_case  # tests/cases.py: the seeded random cases the tests use
 
-from fmu_src import mpc as mpc_module  # noqa: E402
-from fmu_src.design import design  # noqa: E402
-from fmu_src.law import ControlLaw  # noqa: E402
-from fmu_src.native.compiler import compile_shared  # noqa: E402
-from fmu_src.native.mpc_codegen import NATIVE_DIR, write_mpc_sources  # noqa: E402
-from fmu_src.scenario import Scenario  # noqa: E402
-from orchestrator.api import run  # noqa: E402
+from fmu_src import mpc as mpc_module
+from fmu_src.design import design
+from fmu_src.native.compiler import compile_shared
+from fmu_src.native.mpc_codegen import NATIVE_DIR, write_mpc_sources
+from fmu_src.scenario import Scenario
+from orchestrator.api import run
 
 VARIANT = "corrected"
 C_INDEX = 2  # VARIANTS.index("corrected")

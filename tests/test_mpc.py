@@ -266,7 +266,7 @@ def test_time_budget_turns_a_slow_solve_into_a_fallback(designs, scenario, solve
     assert res.status == TIME_BUDGET_EXCEEDED and not res.success and res.u0 == (0.0, 0.0)
     assert SlidingMPC(d.mpc, d.lmi["P"], d.limits, solver=solver).solve(d.e0, ref).success
     law = ControlLaw(_with_mpc(d, time_budget=1e-6, solver=solver))
-    v, w, diag = law.step(0.0, scenario.pose0, ref, scenario.step_size)
+    _, _, diag = law.step(0.0, scenario.pose0, ref, scenario.step_size)
     assert diag.mode == FEEDBACK and diag.mpc_failures == 1 and diag.mpc_status == MPC_STATUS_CODES["failed"]
 
 
