@@ -19,7 +19,8 @@ from fmu_src.design_document import VARIANTS, Design
 from fmu_src.law import ControlLaw
 from fmu_src.mpc import SQP_ITERATION_CAP, SQP_OK
 from fmu_src.native.compiler import compile_shared
-from fmu_src.native.mpc_codegen import NATIVE_DIR, MPCCodegenError, _patch_exit_codes, write_mpc_sources
+from fmu_src.native.mpc_codegen import (MAX_INSTANCES, NATIVE_DIR, MPCCodegenError, _patch_exit_codes,
+                                        write_mpc_sources)
 from plant_model import UnicyclePlant
 
 OK, FAILED, ITERATION_CAP, TIME_BUDGET, NO_MPC = 0, 1, 2, 3, 4
@@ -185,6 +186,15 @@ def test_dims_reset_and_instances(mpc_lib, designs):
     for _ in range(200):
         m = mpc_lib.unicycle_mpc_new(2)
         assert m
+        mpc_lib.unicycle_mpc_free(m)
+    # the pool holds MAX_INSTANCES at once; one more is refused, and freeing one makes room again
+    held = [mpc_lib.unicycle_mpc_new(2) for _ in range(MAX_INSTANCES)]
+    assert all(held)
+    assert not mpc_lib.unicycle_mpc_new(2)
+    mpc_lib.unicycle_mpc_free(held.pop())
+    held.append(mpc_lib.unicycle_mpc_new(2))
+    assert held[-1]
+    for m in held:
         mpc_lib.unicycle_mpc_free(m)
 
 

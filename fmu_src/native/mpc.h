@@ -12,7 +12,7 @@
 #ifndef UNICYCLE_MPC_H
 #define UNICYCLE_MPC_H
 
-#include "mpc_generated.h" /* UNICYCLE_MPC_MAX_W, UNICYCLE_MPC_MAX_G, UNICYCLE_MPC_MAX_P (largest sizes) */
+#include "mpc_generated.h" /* UNICYCLE_MPC_MAX_W, _MAX_G, _MAX_P (largest sizes), UNICYCLE_MPC_MAX_INSTANCES */
 
 #ifdef __cplusplus
 extern "C" {
@@ -30,7 +30,9 @@ typedef struct UnicycleMPC UnicycleMPC;
 /* sizes of the variant's NLP; returns 0 when the variant has no MPC (e.g. empty E_f), 1 otherwise */
 int unicycle_mpc_dims(int variant, int *n_w, int *n_p, int *n_g);
 
-/* work memory for one solver instance (malloc); NULL when the variant has no MPC or memory is short */
+/* work memory for one solver instance (malloc); NULL when the variant has no MPC, memory is short or
+ * UNICYCLE_MPC_MAX_INSTANCES instances of the variant exist.  Creating and freeing instances is not
+ * thread-safe (casadi's memory pool is a static counter); solves of distinct instances may run in parallel. */
 UnicycleMPC *unicycle_mpc_new(int variant);
 
 void unicycle_mpc_free(UnicycleMPC *m);

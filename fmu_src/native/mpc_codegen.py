@@ -160,6 +160,7 @@ def _generated_header(mpcs: dict, budgets: dict) -> str:
         f"#define UNICYCLE_MPC_MAX_P {max([d[1] for d in dims.values()] + [1])}",
         f"#define UNICYCLE_MPC_MAX_G {max([d[2] for d in dims.values()] + [1])}",
         f"#define UNICYCLE_MPC_SQP_MAX_ITER {int(SQP_OPTIONS['max_iter'])}",
+        f"#define UNICYCLE_MPC_MAX_INSTANCES {MAX_INSTANCES}",
         "",
         "#ifdef UNICYCLE_MPC_TABLES",
         f'#include "{CASADI_NAME}.h"',
@@ -168,7 +169,7 @@ def _generated_header(mpcs: dict, budgets: dict) -> str:
     entries = []
     for i in range(len(VARIANTS)):
         if i not in mpcs:
-            entries.append(f"    {{0, 0, 0, 0, NULL, NULL, NULL, NULL, 0.0, NULL, NULL, NULL, NULL, NULL, NULL}}, "
+            entries.append(f"    {{0, 0, 0, 0, NULL, NULL, NULL, NULL, 0.0, NULL, NULL, NULL, NULL}}, "
                            f"/* {VARIANTS[i]}: no MPC */")
             continue
         b = mpcs[i].bounds
@@ -179,7 +180,7 @@ def _generated_header(mpcs: dict, budgets: dict) -> str:
         f = solver_name(i)
         entries.append(f"    {{1, {n_w}, {n_p}, {n_g}, unicycle_mpc_lbx_v{i}, unicycle_mpc_ubx_v{i}, "
                        f"unicycle_mpc_lbg_v{i}, unicycle_mpc_ubg_v{i}, {_num(budgets[i])}, {f}, {f}_work, "
-                       f"{f}_checkout, {f}_release, {f}_incref, {f}_decref}}, /* {VARIANTS[i]} */")
+                       f"{f}_checkout, {f}_release}}, /* {VARIANTS[i]} */")
     lines += ["", "static const UnicycleMPCVariant unicycle_mpc_variants[UNICYCLE_MPC_N_VARIANTS] = {", *entries,
               "};", "#endif /* UNICYCLE_MPC_TABLES */", "", "#endif /* UNICYCLE_MPC_GENERATED_H */", ""]
     return "\n".join(lines)

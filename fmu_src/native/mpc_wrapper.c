@@ -6,7 +6,9 @@
  * convergence, 0, from the iteration cap, 2, and any other stop, 1).  This file holds no number of a design.
  *
  * Not thread-safe when instances are created or freed concurrently (the generated code's memory pool is a plain
- * static counter); solves of distinct instances may run in parallel.
+ * static counter); solves of distinct instances may run in parallel.  The generated incref/decref are not used:
+ * decref to zero resets the pool's counter while released slots stay on its free list, so that two instances would
+ * then share one slot (and the free list could overflow); the pool's memory is static, nothing is left to free.
  */
 #define _POSIX_C_SOURCE 199309L /* clock_gettime */
 
@@ -26,8 +28,6 @@ typedef struct {
     int (*work)(casadi_int *sz_arg, casadi_int *sz_res, casadi_int *sz_iw, casadi_int *sz_w);
     int (*checkout)(void);
     void (*release)(int mem);
-    void (*incref)(void);
-    void (*decref)(void);
 } UnicycleMPCVariant;
 
 #define UNICYCLE_MPC_TABLES /* mpc_generated.h defines unicycle_mpc_variants[UNICYCLE_MPC_N_VARIANTS] */
@@ -80,14 +80,12 @@ UnicycleMPC *unicycle_mpc_new(int variant) {
         free(m);
         return NULL;
     }
-    v->incref();
     return m;
 }
 
 void unicycle_mpc_free(UnicycleMPC *m) {
     if (!m) return;
     m->v->release(m->mem);
-    m->v->decref();
     free(m->arg);
     free(m->res);
     free(m->iw);
