@@ -370,6 +370,51 @@ def test_unknown_state_handles_are_refused(fmu_dirs):
     b.free()
 
 
+# ------------------------------------------------------------------ the layer's other refusals
+def test_references_strings_unsupported_calls_and_experiment_setup_are_checked(fmu_dirs):
+    """Each refusal is fmi2Error with a message naming what was wrong (one instance per case: an error leaves the
+    instance in its error state, as FMI 2.0 says)."""
+    from fmpy.fmi2 import fmi2Integer, fmi2ValueReference
+
+    def fresh():
+        return Fmu(fmu_dirs["UnicyclePlant"])
+
+    def refs(*vr):
+        return (fmi2ValueReference * len(vr))(*vr), ctypes.c_size_t(len(vr))
+
+    cases = {
+        "unknown Real value reference 9999":
+            lambda i: i.dll.fmi2GetReal(i.c, *refs(9999), (fmi2Real * 1)()),
+        "unknown Integer value reference": lambda i: i.dll.fmi2GetInteger(
+            i.c, *refs(i.vars["x"].valueReference), (fmi2Integer * 1)()),  # a Real asked as an Integer
+        "the value array must not be NULL": lambda i: i.dll.fmi2SetReal(i.c, *refs(i.vars["v"].valueReference),
+                                                                        None),
+        "is longer than 127 bytes": lambda i: i.set("method", "e" * 200),
+        "not valid UTF-8": lambda i: i.dll.fmi2SetString(i.c, *refs(i.vars["method"].valueReference),
+                                                         (ctypes.c_char_p * 1)(b"eul\xffer")),
+        "fmi2GetDirectionalDerivative: not supported": lambda i: i.dll.fmi2GetDirectionalDerivative(
+            i.c, None, ctypes.c_size_t(0), None, ctypes.c_size_t(0), None, None),
+        "fmi2CancelStep: not supported": lambda i: i.dll.fmi2CancelStep(i.c),
+        "stopTime=1 must be >= startTime=2": lambda i: i.dll.fmi2SetupExperiment(
+            i.c, 0, fmi2Real(0.0), fmi2Real(2.0), 1, fmi2Real(1.0)),
+        "startTime=nan must be finite": lambda i: i.dll.fmi2SetupExperiment(
+            i.c, 0, fmi2Real(0.0), fmi2Real(math.nan), 0, fmi2Real(0.0)),
+        "unknown log category": lambda i: i.dll.fmi2SetDebugLogging(i.c, 1, ctypes.c_size_t(1),
+                                                                   (ctypes.c_char_p * 1)(b"noSuchCategory")),
+        "fmi2ExitInitializationMode: not allowed in phase 'instantiated'":
+            lambda i: i.dll.fmi2ExitInitializationMode(i.c),
+    }
+    for text, call in cases.items():
+        inst = fresh()
+        assert call(inst) == ERROR, text
+        assert text in inst.last()[1], (text, inst.last())
+        inst.fmu.freeInstance()
+    inst = open_fmu(fmu_dirs, "UnicyclePlant")
+    assert inst.dll.fmi2SetupExperiment(inst.c, 0, fmi2Real(0.0), fmi2Real(0.0), 0, fmi2Real(0.0)) == ERROR
+    assert "not allowed in phase 'step'" in inst.last()[1]
+    inst.fmu.freeInstance()
+
+
 # ------------------------------------------------------------------ the C host
 def host(exe: Path, fmu_dir: Path, *args: str) -> subprocess.CompletedProcess:
     return subprocess.run(["env", "-i", "PATH=/usr/bin:/bin", str(exe), str(fmu_dir), *args], capture_output=True,
