@@ -206,8 +206,9 @@ def test_fmpy_simulate_ssp_runs_the_package_but_is_not_the_jacobi_master(product
     commands v = omega = 0 (the Jacobi run: e1 = 0.0708, v = -1.654); (2) it advances time by adding the step
     (``time += step_size``), so t_k drifts from k * h (by up to 1.6e-11) and its loop ``while time < stop_time``
     makes 40,001 steps, the last from 39.99999999999748 s; (3) it applies no parameter binding of the SSD (only a
-    ``parameter_set`` argument), harmless here since the bindings hold the FMUs' own start values.  The run still
-    tracks and keeps every constraint; its figures differ from the Jacobi run's as asserted below."""
+    ``parameter_set`` argument), harmless here since the bindings hold the FMUs' own start values.  Through (1) the
+    run leaves the workspace (x up to 1.695 > 1.6 from t = 0.063 s), then tracks to the Jacobi run's final error;
+    the figures are asserted below."""
     from fmpy.ssp.simulation import simulate_ssp
 
     res = simulate_ssp(str(product_fmu_dir / "UnicycleLoop.ssp"), stop_time=STOP, step_size=DT)
@@ -227,7 +228,15 @@ def test_fmpy_simulate_ssp_runs_the_package_but_is_not_the_jacobi_master(product
         column = res[f"controller.{name}"].astype(float)
         rows[name] = column if name in CONTROLLER_COLUMNS else np.concatenate([[0.0], column[:-1]])
     got, ref = summary(rows, scenario), summary(jacobi, scenario)
-    assert got["constraints.satisfied"] and got["tracking.tracked"] and got["mpc.calls"] == ref["mpc.calls"] == 72
-    assert got["tracking.final_error_norm"] == pytest.approx(1.2279e-4, rel=1e-3)
-    assert ref["tracking.final_error_norm"] == pytest.approx(1.2538e-4, rel=1e-3)
-    assert got["actuation.saturated_fraction_v"] > ref["actuation.saturated_fraction_v"]
+    # the wrong first step (e(0) = 0 taken for the sliding variable's start) saturates v and drives x out of the
+    # workspace early on; the loop recovers and tracks, 20-30 ms later than the Jacobi run, to the same end
+    assert ref["constraints.satisfied"] and not got["constraints.satisfied"]
+    assert got["constraints.x.violations"] == 144 and got["constraints.x.first_violation_time"] == 0.063
+    assert got["constraints.x.max_violation"] == pytest.approx(0.0954, abs=1e-4)
+    assert got["actuation.saturated_fraction_v"] == pytest.approx(0.00675, abs=1e-5)
+    assert ref["actuation.saturated_fraction_v"] == 0.0
+    assert got["tracking.tracked"] and (got["tracking.settling_time_0.05"], got["tracking.settling_time_0.01"]) == (
+        6.088, 7.024)
+    assert (ref["tracking.settling_time_0.05"], ref["tracking.settling_time_0.01"]) == (6.058, 7.004)
+    assert got["mpc.calls"] == ref["mpc.calls"] == 72
+    assert got["tracking.final_error_norm"] == pytest.approx(ref["tracking.final_error_norm"], rel=1e-9)
