@@ -6,8 +6,11 @@ an FMU that crashes, exits or hangs takes only the child down.  Each check below
 FMU ``FMU_DIR`` with fmpy, at a 1 ms step from t = 0, the inputs left at their start values:
 
 ``short run``
-    10 steps with ``fmpy.simulate_fmu``; its final outputs are kept for the host checks;
+    10 steps with ``fmpy.simulate_fmu``, which must reach t = 0.01 s (fmpy ends a run quietly when a step answers
+    fmi2Discard); its final outputs are kept for the host checks;
 ``state round trip``
+    (first, two fresh instances make 10 steps each: outputs that differ between them, such as a measured wall
+    time, are left out of this check and of ``reset``, and listed in the result as ``unreproducible``)
     5 steps, ``fmi2GetFMUstate`` (and ``fmi2SerializeFMUstate``), 5 steps; restore the state and step again:
     the outputs must be the same (also in a second instance from the serialised state); not run if the FMU does
     not declare ``canGetAndSetFMUstate`` (optional in FMI 2.0);
@@ -49,6 +52,7 @@ class Session:
                         if v.causality == "output" and v.type in ("Real", "Integer", "Boolean")]
         self.logged: list[str] = []
         self.count = 0
+        self.unreproducible: list[str] = []
         self.callbacks: list = []  # one set per instance, kept alive as long as the process
 
     def _callbacks(self):
@@ -95,10 +99,16 @@ class Session:
             out.append(get([v.valueReference])[0])
         return out
 
-    def differences(self, a: list, b: list) -> str:
-        """The outputs that differ, as text ('' if none; NaN equals NaN)."""
-        diff = [f"{v.name} {x!r} != {y!r}" for v, x, y in zip(self.outputs, a, b)
+    def differing(self, a: list, b: list) -> list:
+        """The outputs whose values differ between ``a`` and ``b`` (NaN equals NaN)."""
+        return [v for v, x, y in zip(self.outputs, a, b)
                 if not (x == y or (isinstance(x, float) and math.isnan(x) and math.isnan(y)))]
+
+    def differences(self, a: list, b: list) -> str:
+        """The reproducible outputs that differ, as text ('' if none)."""
+        at = {id(v): i for i, v in enumerate(self.outputs)}
+        diff = [f"{v.name} {a[at[id(v)]]!r} != {b[at[id(v)]]!r}" for v in self.differing(a, b)
+                if v.name not in self.unreproducible]
         return ", ".join(diff[:3]) + (f" and {len(diff) - 3} more" if len(diff) > 3 else "")
 
 
@@ -112,7 +122,23 @@ def short_run(s: Session, result: dict) -> None:
 
     res = simulate_fmu(s.dir, validate=False, remote_platform=None, logger=s.log, stop_time=10 * STEP,
                        step_size=STEP, output_interval=STEP, output=[v.name for v in s.outputs])
+    if len(res) < 11 or res["time"][-1] < 10 * STEP - 1e-12:  # fmpy ends a run quietly on fmi2Discard
+        raise AssertionError(f"the run ended at t = {res['time'][-1]:g} s, before {10 * STEP:g} s: an fmi2DoStep "
+                             "did not complete its step")
     result["outputs"] = {v.name: float(res[v.name][-1]) for v in s.outputs}
+
+
+def reproducible(s: Session) -> None:
+    """Two fresh instances, 10 steps each: the outputs that differ between them (a measured wall time, say) are
+    not compared by the state and reset checks (``Session.unreproducible``, reported with the result)."""
+    runs = []
+    for _ in range(2):
+        a = s.start()
+        steps(a, 0, 10)
+        runs.append(s.values(a))
+        a.terminate()
+        a.freeInstance()
+    s.unreproducible = [v.name for v in s.differing(*runs)]
 
 
 def state_round_trip(s: Session, result: dict) -> None:
@@ -187,6 +213,7 @@ def main(fmu_dir: str, result_path: str) -> None:
             json.dump(result, f)
 
     session = Session(fmu_dir)
+    result["unreproducible"] = session.unreproducible
     for name in ORDER:
         if name != "short run" and result["checks"]["short run"]["status"] != "pass":
             result["checks"][name] = {"status": "skip", "message": "not run: the short run failed"}
@@ -195,6 +222,9 @@ def main(fmu_dir: str, result_path: str) -> None:
         save()
         session.logged.clear()
         try:
+            if name == "state round trip":
+                reproducible(session)
+                result["unreproducible"] = session.unreproducible
             CHECKS[name](session, result)
             result["checks"][name] = {"status": "pass", "message": ""}
         except Skip as skip:

@@ -9,6 +9,7 @@ import os
 import re
 import shutil
 import subprocess
+import sys
 import tempfile
 import zipfile
 from pathlib import Path
@@ -330,3 +331,92 @@ def test_a_defect_of_the_check_is_one_line_and_the_next_fmu_is_checked(capsys, g
     assert failed == 2
     assert lines == [f"{good[0]}: the check itself failed (ValueError: boom); please report this",
                      f"{tmp_path / 'missing.fmu'}: no such file or folder"]
+
+
+# ----------------------------------------------------------------------------------------------- the matrix
+@pytest.fixture(scope="module")
+def plain(tmp_path_factory) -> dict[str, Path]:
+    """FMUs this project did not build: ``tests/fmus/plain_gain.py`` and the deliberately broken
+    ``tests/fmus/plain_broken.py``, built with pythonfmu's own builder."""
+    out = tmp_path_factory.mktemp("plain")
+    for script in ("plain_gain.py", "plain_broken.py"):
+        proc = subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f",
+                               str(Path(__file__).parent / "fmus" / script), "-d", str(out)],
+                              capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+    return {"gain": out / "PlainGain.fmu", "broken": out / "PlainBroken.fmu"}
+
+
+def cells(stdout: str) -> dict[tuple[str, str], str]:
+    """The matrix printed after the problem lines: {(FMU file name, check): status}."""
+    table = stdout.split("\n\n", 1)[1].strip().splitlines()
+    header = re.split(r"\s{2,}", table[0].strip())
+    return {(row[0], check): status for row in (re.split(r"\s{2,}", line.strip()) for line in table[1:])
+            for check, status in zip(header[1:], row[1:])}
+
+
+def test_a_plain_pythonfmu_fmu_and_a_broken_one_as_a_matrix_and_junit(capsys, plain, tmp_path, scratch):
+    from xml.etree import ElementTree
+
+    from orchestrator.cli import main
+
+    report = tmp_path / "report.xml"
+    code = main(["check", str(plain["gain"]), str(plain["broken"]), "--hosts", "--junit", str(report)])
+    out, err = capsys.readouterr()
+    assert code == 2 and err == "2 of 2 FMU(s) with problems\n"
+    matrix = cells(out)
+    checks = compliance.CHECKS + compliance.HOST_CHECKS
+    assert len(matrix) == 2 * len(checks)
+    # the plain FMU: what pythonfmu 0.7.0 gives without the project's shim
+    gain = {c: matrix["PlainGain.fmu", c] for c in checks}
+    assert [c for c, s in gain.items() if s == "FAIL"] == ["fmpy validation", "bad-input refusal", "C host"]
+    assert [c for c, s in gain.items() if s == "skip"] == ["state round trip"]
+    # the broken FMU: each problem is one failing check, the rest skipped with the reason
+    broken = {c: matrix["PlainBroken.fmu", c] for c in checks}
+    assert [c for c, s in broken.items() if s == "FAIL"] == ["fmpy validation", "short run"]
+    assert [c for c, s in broken.items() if s == "pass"] == ["FMU file", "FMI 2.0 XSD"]
+    problems = out.split("\n\n")[0].splitlines()
+    assert problems == [
+        f"{plain['gain']}: fmpy validation: ModelStructure/InitialUnknowns does not contain the expected set of "
+        "variables. Expected {y, z} but was {}.",
+        f"{plain['gain']}: bad-input refusal failed: NaN set on input u was accepted: fmi2SetReal and the next "
+        "fmi2DoStep returned fmi2OK",
+        f"{plain['gain']}: C host: ended with exit status 2: dlopen failed: binaries/linux64/PlainGain.so: undefined "
+        "symbol: _Py_NoneStruct",
+        f"{plain['broken']}: fmpy validation: ModelStructure/InitialUnknowns does not contain the expected set of "
+        "variables. Expected {y} but was {}.",
+        f"{plain['broken']}: 10-step run in fmpy failed: the run ended at t = 0.003 s, before 0.01 s: an fmi2DoStep "
+        "did not complete its step"]
+    # the JUnit XML parsed back: one testcase per FMU and check, its counts those of the matrix
+    root = ElementTree.parse(report).getroot()
+    cases = root.findall("testsuite/testcase")
+    assert len(cases) == int(root.get("tests")) == len(matrix)
+    failures = [c for c in cases if c.find("failure") is not None]
+    skipped = [c for c in cases if c.find("skipped") is not None]
+    assert len(failures) == int(root.get("failures")) == list(matrix.values()).count("FAIL") == len(problems) == 5
+    assert len(skipped) == int(root.get("skipped")) == list(matrix.values()).count("skip")
+    for case in cases:
+        status = matrix[Path(case.get("classname")).name, case.get("name")]
+        assert status == ("FAIL" if case in failures else "skip" if case in skipped else "pass")
+    for case in failures:
+        message = case.find("failure").get("message")
+        assert "\n" not in message and "Traceback" not in case.find("failure").text
+        assert any(line.endswith(message) for line in problems)
+    for case in skipped:
+        assert case.find("skipped").get("message").startswith("not run: ")
+    assert list(scratch.iterdir()) == []
+
+
+def test_junit_never_replaces_a_file_it_did_not_write(capsys, good, tmp_path):
+    from orchestrator.cli import main
+
+    mine = tmp_path / "mine.xml"
+    mine.write_text("<notes>keep</notes>\n")
+    assert main(["check", str(good[0]), "--junit", str(mine)]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and "exists and is not a JUnit report written by unicycle-cosim check" in err
+    assert mine.read_text() == "<notes>keep</notes>\n"
+    ours = tmp_path / "ours.xml"
+    for _ in range(2):  # its own report is replaced
+        assert main(["check", str(good[0]), "--junit", str(ours)]) == 0
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
