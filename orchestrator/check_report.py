@@ -32,7 +32,7 @@ def table(reports) -> str:
 def junit(reports) -> ElementTree.Element:
     """The JUnit document: one ``testsuite``, one ``testcase`` per FMU (``classname``) and check (``name``); a
     failing check has a ``failure`` whose message is its first problem and whose text lists them all, a skipped
-    one a ``skipped`` with the reason."""
+    one a ``skipped`` with the reason, a pass with a note the note as ``system-out``."""
     cases = [(r, name, o) for r in reports for name, o in r.outcomes.items()]
     counts = {"tests": str(len(cases)), "failures": str(sum(o.status == FAIL for _, _, o in cases)),
               "errors": "0", "skipped": str(sum(o.status == SKIP for _, _, o in cases))}
@@ -45,6 +45,8 @@ def junit(reports) -> ElementTree.Element:
                 "\n".join(outcome.messages)
         elif outcome.status == SKIP:
             ElementTree.SubElement(case, "skipped", {"message": outcome.messages[0]})
+        elif outcome.messages:  # a pass with a note
+            ElementTree.SubElement(case, "system-out").text = "\n".join(outcome.messages)
     return root
 
 

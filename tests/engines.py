@@ -27,21 +27,33 @@ WALL_TIME = "mpc_solve_time"
 
 def align(time: np.ndarray, values) -> np.ndarray:
     """Orchestrator rows t_0..t_N from an engine's record after 0..N+1 steps (module docstring); ``values[name]``
-    the record of each result column, ``time[k]`` = t_k."""
+    the record of each result column it has (the others stay 0), ``time[k]`` = t_k."""
     n = len(time) - 1
     out = np.zeros(n, dtype=dtype())
     out["time"] = time[:n]
     for name in COLUMNS[1:]:
-        column = np.asarray(values[name])
-        out[name] = column[1:n + 1] if name in CONTROLLER_COLUMNS else column[:n]
+        if name in values.dtype.names:
+            column = np.asarray(values[name])
+            out[name] = column[1:n + 1] if name in CONTROLLER_COLUMNS else column[:n]
     return out
 
 
-def max_differences(got: np.ndarray, ref: np.ndarray) -> dict[str, float]:
-    """Largest absolute difference per column (the measured solve time excluded)."""
+def max_differences(got: np.ndarray, ref: np.ndarray, columns=COLUMNS) -> dict[str, float]:
+    """Largest absolute difference per column of ``columns`` (the measured solve time excluded)."""
     assert got.shape == ref.shape, (got.shape, ref.shape)
     return {n: float(np.max(np.abs(got[n].astype(float) - ref[n].astype(float))))
-            for n in COLUMNS if n != WALL_TIME}
+            for n in columns if n != WALL_TIME}
+
+
+def flat(summary: dict, prefix: str = "") -> dict:
+    """A summary as {dotted key: value}, without what is measured (wall and solve times) or names the engine."""
+    out = {}
+    for key, value in summary.items():
+        if isinstance(value, dict):
+            out.update(flat(value, f"{prefix}{key}."))
+        elif not (key.startswith(("wall_time", "solve_time")) or key in ("engine", "master")):
+            out[prefix + key] = value
+    return out
 
 
 def libcosim_run(execution, steps: int, step: float) -> np.ndarray:
@@ -63,14 +75,14 @@ def libcosim_run(execution, steps: int, step: float) -> np.ndarray:
         names = [n for n in columns if by_name[n].type == typ.value]
         reads.append((reader, [by_name[n].reference for n in names], [columns.index(n) for n in names]))
     rows = np.zeros((steps + 1, len(columns)))
-    times = np.zeros(steps + 1)
+    step_ns = round(step * 1e9)
     for k in range(steps + 1):
         assert execution.step(1), f"libcosim failed at step {k + 1}"
-        times[k] = execution.status().current_time * 1e-9 - step
+        assert execution.status().current_time == (k + 1) * step_ns  # libcosim's clock: integer nanoseconds
         for reader, refs, at in reads:
             rows[k, at] = reader(index, refs)
     out = np.zeros(steps + 1, dtype=dtype())
-    out["time"] = np.round(times / step) * step if False else times
+    out["time"] = np.arange(steps + 1) * step  # the orchestrator's grid, t_k = k * h
     for i, name in enumerate(columns):
         out[name] = rows[:, i]
     return out

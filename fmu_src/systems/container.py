@@ -4,8 +4,8 @@ container (the ``fmucontainer`` tool's Python API).
 The container embeds the three FMUs, steps them at the scenario's step (1 ms) in the sequential order controller
 -> plant -> reference (``fmu_src.systems.loop.SEQUENTIAL_ORDER``), the order that reproduces the orchestrator's
 Gauss-Seidel master exactly (the toolbox's default parallel mode is the Jacobi master), with the loop's
-connections inside.  It has no inputs; its outputs are the pose, the commands and the main diagnostics
-(``loop.OUTPUTS``, under their own names); every parameter of the three FMUs is exposed as
+connections inside.  It has no inputs; its outputs are the pose, the reference, the commands and the main
+diagnostics (``loop.OUTPUTS``, under their own names); every parameter of the three FMUs is exposed as
 ``<fmu in lower case>.<name>`` (e.g. ``unicycleplant.x0``) with the scenario's value as its start value.  The
 other outputs of the embedded FMUs are dropped explicitly.
 

@@ -21,8 +21,11 @@ SEQUENTIAL_ORDER = ("controller", "plant", "reference")
 POSE = ("x", "y", "theta")
 REFERENCE = ("x_d", "y_d", "theta_d", "v_d", "omega_d")
 COMMANDS = ("v", "omega")
-#: the controller diagnostics a system exposes besides the pose and the commands
-MAIN_DIAGNOSTICS = ("e1", "e2", "e3", "s_norm", "mode", "mpc_calls", "mpc_failures", "included")
+#: the controller diagnostics a system exposes besides the pose, the reference and the commands: the tracking error
+#: of eq. (2), the sliding variable's norm, the switching mode of eq. (18), the MPC counters and solve time, the
+#: saturation flags and the predictor's inclusion flag (every signal ``orchestrator.summary`` needs)
+MAIN_DIAGNOSTICS = ("e1", "e2", "e3", "s_norm", "mode", "mpc_calls", "mpc_failures", "mpc_solve_time",
+                    "saturated_v", "saturated_omega", "included")
 
 
 @dataclass(frozen=True)
@@ -41,6 +44,6 @@ CONNECTIONS = (
     *(Connection("plant", n, "controller", n) for n in POSE),
     *(Connection("controller", n, "plant", n) for n in COMMANDS),
 )
-#: the system's outputs (element, variable): the pose, the commands and the main diagnostics
-OUTPUTS = (*(("plant", n) for n in POSE), *(("controller", n) for n in COMMANDS),
-           *(("controller", n) for n in MAIN_DIAGNOSTICS))
+#: the system's outputs (element, variable): the pose, the reference, the commands and the main diagnostics
+OUTPUTS = (*(("plant", n) for n in POSE), *(("reference", n) for n in REFERENCE),
+           *(("controller", n) for n in (*COMMANDS, *MAIN_DIAGNOSTICS)))

@@ -114,5 +114,5 @@ def validate_ssp(path: str | Path) -> None:
         if start is None or end is None:
             raise SystemFileError(f"{path.name}: connection {what} names a variable the FMU does not have")
         if (start.causality, end.causality) != ("output", "input") or start.type != end.type:
-            raise SystemFileError(f"{path.name}: connection {what} joins a {start.causality} {start.type} to a "
-                                  f"{end.causality} {end.type}; it must join an output to an input of one type")
+            raise SystemFileError(f"{path.name}: connection {what} goes from a {start.type} {start.causality} to a "
+                                  f"{end.type} {end.causality}; it must join an output to an input of one type")
