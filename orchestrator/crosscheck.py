@@ -14,7 +14,8 @@ holding, for each FMU (the three of the loop and the container ``UnicycleLoop``)
 * ``ReadMe.txt``: how the files were made;
 * ``passed``: only where our own replay validated (in a child process): fmpy's ``simulate_fmu`` from ``_in.csv``
   checked against ``_ref.csv`` with fmpy's cross-check validation (``fmpy.cross_check.validate_result``), and the
-  folder passes fmpy's checks of a vendor repository (``validate_test_fmu``: file sizes, the description, the CSVs, the options).
+  folder passes fmpy's checks of a vendor repository (``validate_test_fmu``: file sizes, the description, the CSVs,
+  the options).
 
 The folder is written through ``fmu_src.outputs.Staged``: a folder the tool did not write is never replaced.
 """
