@@ -126,7 +126,8 @@ def replay_in_c(cases, sqp: dict, folder: Path) -> dict:
             sub.mkdir()
             t0 = time.perf_counter()
             sources = write_mpc_sources({VARIANT: d}, sub)
-            libs[key] = _load(compile_shared(sources, sub / "libmpc.so", include_dirs=(sub, NATIVE_DIR)))
+            libs[key] = _load(compile_shared(sources, sub / "libmpc.so", include_dirs=(sub, NATIVE_DIR),
+                                             quick=sources[:1]))
             compile_s.append(round(time.perf_counter() - t0, 1))
         lib = libs[key]
         m = lib.unicycle_mpc_new(C_INDEX)

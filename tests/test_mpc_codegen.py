@@ -57,7 +57,8 @@ def mpc_lib(designs, tmp_path_factory):
     """The generated MPC of the three paper-scenario designs, compiled with compile_shared (-Wall -Wextra -Werror)."""
     folder = tmp_path_factory.mktemp("mpc_codegen")
     sources = write_mpc_sources(designs, folder)
-    return _load(compile_shared(sources, folder / "libmpc_test.so", include_dirs=(folder, NATIVE_DIR)))
+    return _load(compile_shared(sources, folder / "libmpc_test.so", include_dirs=(folder, NATIVE_DIR),
+                                quick=sources[:1]))
 
 
 def _dims(lib, index):

@@ -66,7 +66,7 @@ def lib(sqp_designs, tmp_path_factory) -> ctypes.CDLL:
     sources = mpc_codegen.write_mpc_sources(sqp_designs, folder)
     write_design_header(sqp_designs, folder)
     so = compile_shared([mpc_codegen.NATIVE_DIR / "law.c", *sources], folder / "law_test.so",
-                        include_dirs=(folder, mpc_codegen.NATIVE_DIR))
+                        include_dirs=(folder, mpc_codegen.NATIVE_DIR), quick=sources[:1])
     lib = ctypes.CDLL(str(so))
     lib.unicycle_law_size.restype = lib.unicycle_law_state_size.restype = ctypes.c_size_t
     lib.unicycle_law_init.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_size_t]

@@ -5,6 +5,10 @@ A failure or any warning raises ``CompileError`` with the compiler's output, so 
 product stays warning-free.  Symbols are exported with the default visibility (the FMI functions must be).
 ``-ffp-contract=off`` keeps every multiply and add rounded on its own (no fused multiply-add, whatever the compiler
 or target), so that the native law computes what the Python law computes, to the last bit.
+
+Sources listed in ``quick`` (the casadi-generated MPC: some 80,000 lines for the three variants) are compiled with
+``-O1`` instead of ``-O2``: a third of the compile time (25 s against 70 s on a busy 2-core machine), the same solve
+times (``benchmarks/bench_mpc_solvers.py``), and the same numbers, since neither level changes IEEE rounding here.
 """
 
 from __future__ import annotations
@@ -16,6 +20,8 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 FLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror")
+#: the flags of the ``quick`` sources: ``FLAGS`` with -O1
+QUICK_FLAGS = tuple("-O1" if f == "-O2" else f for f in FLAGS)
 
 
 class CompileError(RuntimeError):
@@ -30,7 +36,8 @@ def compiler() -> list[str]:
 
 def compile_shared(sources: Iterable[str | os.PathLike], output: str | os.PathLike,
                    include_dirs: Iterable[str | os.PathLike] = (),
-                   defines: Mapping[str, str | int | None] | None = None) -> Path:
+                   defines: Mapping[str, str | int | None] | None = None,
+                   quick: Iterable[str | os.PathLike] = ()) -> Path:
     """Compile ``sources`` into the shared library ``output``.
 
     Parameters
@@ -43,6 +50,8 @@ def compile_shared(sources: Iterable[str | os.PathLike], output: str | os.PathLi
         Folders searched for headers (``-I``), in order.
     defines : mapping, optional
         Preprocessor macros: ``{"NAME": value}`` gives ``-DNAME=value``, ``{"NAME": None}`` gives ``-DNAME``.
+    quick : iterable of paths
+        Those of ``sources`` to compile with ``QUICK_FLAGS`` (-O1), into objects linked with the others.
 
     Returns
     -------
@@ -54,23 +63,39 @@ def compile_shared(sources: Iterable[str | os.PathLike], output: str | os.PathLi
     CompileError
         When there is no source, the compiler cannot be started, fails, or prints anything (a warning).
     """
+    quick_srcs = [str(Path(s)) for s in quick]
     srcs = [str(Path(s)) for s in sources]
     if not srcs:
         raise CompileError("compile_shared needs at least one source file")
     out = Path(output)
-    cmd = [*compiler(), *FLAGS]
-    cmd += [f"-I{Path(d)}" for d in include_dirs]
+    options = [f"-I{Path(d)}" for d in include_dirs]
     for name, value in (defines or {}).items():
         if not name.isidentifier():
             raise CompileError(f"bad macro name {name!r}")
-        cmd.append(f"-D{name}" if value is None else f"-D{name}={value}")
-    cmd += [*srcs, "-o", str(out), "-lm"]
+        options.append(f"-D{name}" if value is None else f"-D{name}={value}")
+    if not set(quick_srcs) <= set(srcs):
+        raise CompileError("the quick sources must be among the sources")
+    srcs = [s for s in srcs if s not in quick_srcs]
+    objects = []
+    for i, src in enumerate(quick_srcs):
+        obj = out.with_name(f"{out.name}.quick{i}.o")
+        _run([*compiler(), *QUICK_FLAGS, *options, "-c", src, "-o", str(obj)])
+        objects.append(str(obj))
     try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, errors="replace")
+        _run([*compiler(), *FLAGS, *options, *srcs, *objects, "-o", str(out), "-lm"])
+    finally:
+        for obj in objects:
+            Path(obj).unlink(missing_ok=True)
+    return out
+
+
+def _run(cmd: list[str]) -> None:
+    """Run one compiler command; ``CompileError`` when it cannot start, fails or prints anything."""
+    try:
+        proc = subprocess.run(cmd, check=False, capture_output=True, text=True, errors="replace")
     except OSError as exc:
         raise CompileError(f"cannot run the C compiler {cmd[0]!r}: {exc}") from None
     output_text = (proc.stdout + proc.stderr).strip()
     if proc.returncode != 0 or output_text:
         what = "failed" if proc.returncode != 0 else "warned"
         raise CompileError(f"the C compiler {what} (exit {proc.returncode}): {shlex.join(cmd)}\n{output_text}")
-    return out

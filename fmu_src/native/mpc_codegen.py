@@ -77,7 +77,8 @@ def write_mpc_sources(designs: dict[str, Design], folder) -> list[Path]:
     list of Path
         The C sources to compile, ``folder/unicycle_mpc_casadi.c`` and ``fmu_src/native/mpc_wrapper.c``; compile
         them with ``include_dirs=(folder, NATIVE_DIR)`` (``mpc_generated.h`` and ``unicycle_mpc_casadi.h`` are in
-        ``folder``, ``mpc.h`` in ``NATIVE_DIR``).
+        ``folder``, ``mpc.h`` in ``NATIVE_DIR``) and ``quick=`` the first, the generated one (-O1: a third of the
+        compile time, see ``compiler.compile_shared``).
 
     Raises
     ------

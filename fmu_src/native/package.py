@@ -212,15 +212,18 @@ def build_model(name: str, starts: dict, designs: dict, work: Path, out_dir: Pat
     folder.mkdir()
     (folder / "model_variables.h").write_text(variables_header(name, cls.VARIABLES, starts))
     sources = [NATIVE_DIR / "fmi2_layer.c", NATIVE_DIR / MODELS[name]]
+    quick = []  # the casadi-generated MPC, compiled at -O1 (see compiler.compile_shared)
     if name == "UnicycleController":
-        sources += _controller_sources(designs, folder)
+        mpc_sources = _controller_sources(designs, folder)
+        sources += mpc_sources
+        quick = mpc_sources[1:2]
     render = dict(starts=starts, description=cls.description, generation_tool=GENERATION_TOOL)
     skeleton = description_source(name, cls.VARIABLES)
     xml0 = model_description.render(skeleton, cls.VARIABLES, guid="", **render)
     headers = sorted(NATIVE_DIR.glob("*.h")) + sorted(folder.glob("*.h"))
     guid = _guid(name, xml0, sources + headers)
     library = compile_shared(sources, folder / f"{name}.so", include_dirs=(folder, NATIVE_DIR, fmi_headers()),
-                             defines={"FMI2L_GUID": f'"{guid}"'})
+                             defines={"FMI2L_GUID": f'"{guid}"'}, quick=quick)
     files = {"modelDescription.xml": model_description.render(skeleton, cls.VARIABLES, guid=guid, **render),
              f"binaries/linux64/{name}.so": library.read_bytes(),
              **{f"resources/{k}": v for k, v in resources.items()}}
