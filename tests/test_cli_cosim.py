@@ -357,7 +357,7 @@ def test_check_built_fmus_ok(capsys, built):
     paths = [built / n for n in NAMES]
     code, out, err = main(capsys, "check", *paths)
     assert code == 0, out + err
-    assert out.splitlines() == [f"{p}: OK" for p in paths]
+    assert out.split("\n\n")[0].splitlines() == [f"{p}: OK" for p in paths]  # the matrix of checks follows
 
 
 def test_check_counts_problems(capsys, built, tmp_path):
@@ -388,7 +388,7 @@ def test_build_writes_three_fmus_and_stamp(capsys, paper, tmp_path):
     code, out, err = main(capsys, "build", "--out-dir", d, "--variant", "paper")
     assert code == 0, err
     assert re.fullmatch(rf"building the FMUs into {re.escape(str(d))}/ \.\.\. done in \d+\.\d s\n", err), err
-    assert sorted(p.name for p in d.iterdir()) == sorted([*NAMES, STAMP, MARKER])
+    assert sorted(p.name for p in d.iterdir()) == sorted([*NAMES, STAMP, MARKER, *SYSTEM_FILES])
     assert out.splitlines() == [str(d / n) for n in NAMES]
     for n in NAMES:
         with zipfile.ZipFile(d / n) as zf:
