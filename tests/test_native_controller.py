@@ -38,7 +38,7 @@ from fmu_src.law import DIAGNOSTIC_NAMES, ControlLaw
 from fmu_src.scenario import Scenario
 from orchestrator import inprocess
 from orchestrator.api import run
-from orchestrator.cosim import FMUError, Slave, packaging
+from orchestrator.cosim import FMUError, Slave, packaging, simulate
 from orchestrator.results import COMMANDS, POSE, REFERENCE, read_csv, to_array
 from orchestrator.summary import summarise
 from plant_model import UnicyclePlant
@@ -257,6 +257,21 @@ def test_closed_loop_run_kind_native_gives_the_python_loop(native_dir, sqp_scena
     assert s["fmu_kind"] == "native" and s["engine"] == "fmpy" and s["master"] == "gauss-seidel"
     assert s["mpc"]["calls"] > 50 and s["tracking"]["tracked"] and s["constraints"]["satisfied"]
     assert_same_loop(result.signals, python_loop, sqp_scenario)
+
+
+def test_the_native_and_the_pythonfmu_closed_loops_are_identical(native_dir, sqp_scenario, tmp_path):
+    """A host swaps one kind for the other without a difference: the 40 s Gauss-Seidel runs of the two kinds of
+    FMUs, built from the same sqp scenario, are bit-identical (the measured solve time only where positive)."""
+    python_dir = tmp_path / "python-fmus"
+    packaging("python").ensure_built(sqp_scenario, VARIANT, python_dir)
+    stop = sqp_scenario.stop_time
+    native, _ = simulate(sqp_scenario, VARIANT, stop, DT, fmu_dir=shutil.copytree(native_dir, tmp_path / "native"),
+                         kind="native")
+    python, _ = simulate(sqp_scenario, VARIANT, stop, DT, fmu_dir=python_dir, kind="python")
+    for name in python.dtype.names:
+        if name != WALL:
+            assert np.array_equal(native[name], python[name]), name
+    assert np.array_equal(native[WALL] > 0, python[WALL] > 0) and native["mpc_calls"][-1] > 50
 
 
 def test_c_loop_master_runs_the_native_fmus_without_python(native_dirs, sqp_scenario, python_loop, tmp_path):
