@@ -1,8 +1,3 @@
-/* NOTE FROM CTRL (issue 7), 06:10 UTC, for SYSTEM: my "create" at 05:39 overwrote your first version of this
- * file and your commit d2b2bba took mine (sorry).  I have now rewritten mine to the command line your
- * tests/c_loop.py builds (--fmu DIR, --connect T:I.VR>J.VR, --record T:I.VR=COLUMN, --steps, --dt, --out; no
- * fmpy include folder), so that your test_engines and my test_native_controller run on it.  Replace it with
- * yours whenever you like; remove this note then. */
 /*
  * A closed-loop FMI 2.0 co-simulation master in C, used by the test-suite (tests/c_loop.py builds its command line
  * from fmu_src.systems.loop) and the benchmarks.
