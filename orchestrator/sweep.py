@@ -106,6 +106,14 @@ def _worker() -> str:
     return f"{HOST}-{os.getpid()}"
 
 
+def warm_up() -> str:
+    """Import what a case needs (run on every worker before the first batch, so that all import at once)."""
+    from fmu_src import design  # noqa: F401  cvxpy
+    from . import api  # noqa: F401  casadi, the law
+
+    return _worker()
+
+
 def worst_case_signals(task: dict):
     """Rerun one case on a worker for its signals (the worst case's plots): (signals, scenario dict)."""
     from fmu_src.scenario import Scenario
@@ -190,21 +198,22 @@ def check_out(out: Path, campaign: Campaign, resume: bool, root: Path | None) ->
     except (CampaignError, tomllib.TOMLDecodeError, OSError, UnicodeDecodeError) as exc:
         raise CampaignError(f"--resume: {recorded} cannot be read back ({exc})") from None
     old, new = before.to_dict(), campaign.to_dict()
-    if old != new:
-        differ = [k for k in new if old.get(k) != new.get(k)]
+    differ = [k for k in new if old.get(k) != new.get(k) and k != "cases"]
+    if differ:
         raise CampaignError(f"--resume: the campaign in '{out}' differs from the one given in "
-                            f"{', '.join(differ)}; give the same campaign file and options as when it started")
+                            f"{', '.join(differ)}; give the same campaign file and options as when it started "
+                            "(only --cases may change)")
     tables = [out / name for name in report.TABLE_NAMES.values() if (out / name).is_file()]
     if not tables:
         return []
     table = tables[0]
     if table.suffix == ".parquet" and report.table_format() != "parquet":
         raise OutputError(f"--resume: '{table}' needs pyarrow to be read; install it or start a new campaign")
-    keys = {(c, v) for c in range(campaign.cases) for v in campaign.variants}
+    keys = {(c, v) for c in range(max(campaign.cases, before.cases)) for v in campaign.variants}
     rows = report.read_table(table)
     if any((r.get("case"), r.get("variant")) not in keys for r in rows):
         raise CampaignError(f"--resume: '{table}' holds cases that are not in the campaign")
-    return rows
+    return [r for r in rows if r["case"] < campaign.cases]
 
 
 def sweep(campaign: Campaign, out: str | Path, workers: int | None = None, scheduler: str | None = None,
@@ -219,7 +228,8 @@ def sweep(campaign: Campaign, out: str | Path, workers: int | None = None, sched
     workers : local worker processes (default: the number of CPUs); not with ``scheduler``.
     scheduler : address of a running Dask scheduler.
     resume : keep the finished cases of the campaign already in ``out`` and run the others (a missing folder
-        starts the campaign).
+        starts the campaign); the campaign must be the one in ``out`` but for its number of cases: with fewer, the
+        rows of the cases beyond are dropped, with more, the new cases run (case i is drawn from (seed, i) alone).
     stop : a ``Stop`` whose request cancels the batches not finished (``Interrupted``).
     progress : ``progress(done, total, counts)``, called at the start and after every batch.
     announce : ``announce(text)``, called with one line saying what runs where, once the cluster is up.
@@ -238,10 +248,10 @@ def sweep(campaign: Campaign, out: str | Path, workers: int | None = None, sched
     fmt = report.table_format()
     if kept is None:
         with Staged(out, "campaign folder", root=root) as folder:
-            (folder / CAMPAIGN_FILE).write_text(toml_text(campaign.to_dict(), header=(
-                f"The campaign {campaign.name} as it runs in this folder (every option applied); "
-                "unicycle-cosim sweep --resume compares against it.")))
+            (folder / CAMPAIGN_FILE).write_text(_campaign_text(campaign))
         kept = []
+    else:  # resuming, perhaps with another number of cases: the first ones are the same (drawn from (seed, case))
+        report.write_file(out, CAMPAIGN_FILE, lambda p: Path(p).write_text(_campaign_text(campaign)))
     table = out / report.TABLE_NAMES[fmt]
     rows = {(r["case"], r["variant"]): r for r in kept}
     todo = [(c, v) for c in range(campaign.cases) for v in campaign.variants if (c, v) not in rows]
@@ -263,7 +273,9 @@ def sweep(campaign: Campaign, out: str | Path, workers: int | None = None, sched
                      f"{where}, batches of {size} -> {out}/")
         if progress:
             progress(len(rows), total, report.counts(rows.values()))
-        pending = {}
+        if todo:
+            client.run(warm_up)
+        pending, t_cases = {}, time.perf_counter()
         for i in range(0, len(todo), size):
             batch = todo[i:i + size]
             pending[_submit(client, campaign, batch)] = batch
@@ -292,7 +304,8 @@ def sweep(campaign: Campaign, out: str | Path, workers: int | None = None, sched
         finally:
             if pending:
                 client.cancel(list(pending))
-        if not todo and not table.exists():
+        t_cases = time.perf_counter() - t_cases
+        if not todo:  # nothing ran: the table as the campaign has it (fewer cases on --resume, or none yet)
             save()
         ordered = [rows[k] for k in sorted(rows)]
         stop.check("while writing the report")
@@ -309,12 +322,18 @@ def sweep(campaign: Campaign, out: str | Path, workers: int | None = None, sched
     stop.check("while writing the report")
     report.write_plots(out, campaign, ordered, worst_plot)
     run_info = {"workers": n_workers, "scheduler": scheduler, "engine": campaign.engine, "batch_size": size,
-                "resumed_with": len(kept), "ran": len(todo), "wall_time_s": time.perf_counter() - t0,
+                "resumed_with": len(kept), "ran": len(todo), "cases_wall_s": t_cases,
+                "wall_time_s": time.perf_counter() - t0,
                 "table": table.name}
     doc = report.campaign_document(campaign, ordered, run_info, reproducers)
     stop.check("while writing the report")
     report.write_document(out, doc)
     return SweepResult(rows=ordered, document=doc, out=out, table=table, ran=len(todo))
+
+
+def _campaign_text(campaign: Campaign) -> str:
+    return toml_text(campaign.to_dict(), header=(f"The campaign {campaign.name} as it runs in this folder (every "
+                                                 "option applied); unicycle-cosim sweep --resume compares against it."))
 
 
 def _submit(client, campaign: Campaign, batch: list[tuple[int, str]]):

@@ -277,6 +277,7 @@ def _parse(column: str, cell: str):
 def read_table(path: Path) -> list[dict]:
     """The rows of a table written by ``write_table`` (format from the suffix), as dicts of every column (None in
     an empty cell)."""
+    path = Path(path)
     if path.suffix == ".parquet":
         import pyarrow.parquet as pq
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -173,15 +174,26 @@ def test_a_stopped_then_killed_campaign_resumes_to_the_same_table(first, tmp_pat
     assert _leftovers(out) == [] and _leftovers(tmp_path) == []
 
 
-def test_resume_refuses_another_campaign(first, capsys):
-    """--resume with a different seed: exit 2, the folder untouched."""
-    before = {p.name: p.read_bytes() for p in first.out.iterdir() if p.is_file()}
-    code = main(["sweep", *OPTIONS, "--seed", "1", "--out", str(first.out), "--resume"])
+def test_resume_refuses_another_campaign_and_takes_fewer_cases(first, tmp_path, capsys):
+    """--resume with a different seed: exit 2, the folder untouched; with --cases 20: the first 20 rows, none run
+    again, and a report of those 20."""
+    out = tmp_path / "copy"
+    shutil.copytree(first.out, out)
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    code = main(["sweep", *OPTIONS, "--seed", "1", "--out", str(out), "--resume"])
     assert code == 2
     err = capsys.readouterr().err.strip()
     assert re.fullmatch(r"unicycle-cosim: error: bad campaign: --resume: the campaign in '.*' differs from the one "
-                        r"given in seed; give the same campaign file and options as when it started", err), err
-    assert {p.name: p.read_bytes() for p in first.out.iterdir() if p.is_file()} == before
+                        r"given in seed; give the same campaign file and options as when it started \(only --cases "
+                        r"may change\)", err), err
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
+    fewer = [r for r in first.rows if r["case"] < 20]
+    code = main(["sweep", "default", "--cases", "20", "--stop-time", str(STOP), "--quiet", "--out", str(out),
+                 "--resume", "--workers", "1"])
+    assert code == exit_status({k: sum(r["outcome"] == k for r in fewer) for k in ("error", "violated")})
+    assert _stable(read_table(out / "cases.parquet"), keep=True) == _stable(fewer, keep=True)
+    doc = json.loads((out / "campaign.json").read_text())
+    assert (doc["counts"]["total"], doc["run"]["ran"], doc["campaign"]["cases"]) == (20, 0, 20)
 
 
 # ----------------------------------------------------------------------------------------------- a real cluster
