@@ -10,8 +10,10 @@ varied field a distribution:
 * ``[perturbations.<kind>]`` for ``constant``, ``sinusoid``, ``piecewise_random``: d1 and d2 each draw one of the
   kinds given (equally likely) and its parameters; every range keeps -d_max <= d_i(t) <= d_max, the admissible set
   of eq. (1) with correction 3;
-* ``[reference.<kind>]`` for ``figure_eight`` (``ax``, ``ay``, ``wx`` and ``wy`` or ``wy_over_wx``, ``cx``, ``cy``)
-  and ``circle`` (``radius``, ``speed`` = v_d, ``phase``, ``cx``, ``cy``, ``direction``): one kind per case.
+* ``[reference.<kind>]`` for ``figure_eight`` (``ax``, ``ay``, ``wx`` and ``wy`` or ``wy_over_wx``, ``cx``, ``cy``),
+  ``circle`` (``radius``, ``speed`` = v_d, ``phase``, ``cx``, ``cy``, ``direction``) and ``table`` (waypoints from
+  ``file``, relative to the campaign file, or inline ``t``, ``x``, ``y``; ``periodic``; ``scale`` multiplies the
+  positions, ``time_scale`` the times): one kind per case.
 
 Sampling is a pure function of (seed, case index): case i draws from ``numpy.random.default_rng([seed, i])`` in a
 fixed order, so a rerun, a resumed campaign and one case run alone all see the same numbers.  Every invalid value
@@ -30,7 +32,8 @@ from pathlib import Path
 import numpy as np
 
 from fmu_src.design_document import VARIANTS
-from fmu_src.scenario import MAX_FILE_BYTES, Scenario, ScenarioError
+from fmu_src.reference import reference_from_dict
+from fmu_src.scenario import MAX_FILE_BYTES, Scenario, ScenarioError, read_waypoints
 
 from .summary import SETTLING_THRESHOLDS
 
@@ -49,6 +52,7 @@ PERTURBATION_KINDS = {
 REFERENCE_KINDS = {
     "figure_eight": ("ax", "ay", "wx", "wy", "wy_over_wx", "cx", "cy"),
     "circle": ("radius", "speed", "phase", "cx", "cy", "direction"),
+    "table": ("file", "t", "x", "y", "periodic", "scale", "time_scale"),
 }
 #: the directions a circle may run in, and the sign of its omega
 DIRECTIONS = {"counter-clockwise": (1.0,), "clockwise": (-1.0,), "both": (1.0, -1.0)}
@@ -179,7 +183,7 @@ class Campaign:
         criteria = _criteria(data.get("criteria", {}))
         initial = _initial(data.get("initial", {}), base)
         perturbations = _perturbations(data.get("perturbations", {}), base.d_max)
-        reference = _reference(data.get("reference", {}), base)
+        reference = _reference(data.get("reference", {}), base, folder)
         return cls(name=name, description=description, base=base, variants=tuple(variants), engine=engine,
                    cases=cases, seed=seed, stop_time=stop_time, case_timeout=timeout, criteria=criteria,
                    initial=initial, perturbations=perturbations, reference=reference)
@@ -206,7 +210,9 @@ class Campaign:
             "criteria": {"settling": [{"threshold": thr, "by": by} for thr, by in self.criteria]},
             "initial": ranges(self.initial),
             "perturbations": {kind: ranges(t) for kind, t in self.perturbations.items()},
-            "reference": {kind: ranges(t) for kind, t in self.reference.items()},
+            "reference": {kind: ({**t["waypoints"], "scale": t["scale"].to_toml(),
+                                  "time_scale": t["time_scale"].to_toml()} if kind == "table" else ranges(t))
+                          for kind, t in self.reference.items()},
             "scenario": self.base.to_dict(),
         }
 
@@ -222,13 +228,14 @@ class Campaign:
         rng = np.random.default_rng([self.seed, index])
         ini = self.initial
         x0, y0 = ini["x"].draw(rng), ini["y"].draw(rng)
-        reference = self._reference(rng)
+        reference, reference_draws = self._reference(rng)
         if "theta" in ini:
             theta0 = ini["theta"].draw(rng)
         else:
             theta0 = _reference_heading(reference) - ini["heading_error"].draw(rng)
         d1, d2 = self._perturbation(rng), self._perturbation(rng)
-        return {"pose": [x0, y0, theta0], "d1": d1, "d2": d2, "reference": reference}
+        return {"pose": [x0, y0, theta0], "d1": d1, "d2": d2, "reference": reference,
+                "reference_draws": reference_draws}
 
     def scenario_dict(self, index: int) -> dict:
         """The scenario of case ``index`` in the TOML layout (``Scenario.from_dict`` validates it)."""
@@ -257,7 +264,8 @@ class Campaign:
         return {"kind": kind, "low": low, "high": high, "hold": p["hold"].draw(rng),
                 "seed": int(rng.integers(0, 2 ** 31))}  # an FMI Integer parameter of the plant FMU: 32 bits
 
-    def _reference(self, rng: np.random.Generator) -> dict:
+    def _reference(self, rng: np.random.Generator) -> tuple[dict, dict]:
+        """A reference table and the draws that made it (the table's scales: its waypoints are no columns)."""
         kinds = [k for k in REFERENCE_KINDS if k in self.reference]
         kind = kinds[int(rng.integers(len(kinds)))] if len(kinds) > 1 else kinds[0]
         r = self.reference[kind]
@@ -265,12 +273,15 @@ class Campaign:
             wx = r["wx"].draw(rng)
             wy = r["wy"].draw(rng) if "wy" in r else wx * r["wy_over_wx"].draw(rng)
             return {"kind": kind, "ax": r["ax"].draw(rng), "ay": r["ay"].draw(rng), "wx": wx, "wy": wy,
-                    "cx": r["cx"].draw(rng), "cy": r["cy"].draw(rng)}
+                    "cx": r["cx"].draw(rng), "cy": r["cy"].draw(rng)}, {}
+        if kind == "table":
+            scale, time_scale = r["scale"].draw(rng), r["time_scale"].draw(rng)
+            return _scaled_table(r, scale, time_scale), {"scale": scale, "time_scale": time_scale}
         radius, speed = r["radius"].draw(rng), r["speed"].draw(rng)
         signs = DIRECTIONS[r["direction"]]
         sign = signs[int(rng.integers(len(signs)))] if len(signs) > 1 else signs[0]
         return {"kind": kind, "radius": radius, "omega": sign * speed / radius, "phase": r["phase"].draw(rng),
-                "cx": r["cx"].draw(rng), "cy": r["cy"].draw(rng)}
+                "cx": r["cx"].draw(rng), "cy": r["cy"].draw(rng)}, {}
 
     def parameter_columns(self) -> list[str]:
         """The names of the sampled parameters in a row of ``cases.parquet``, in order (see ``parameters``)."""
@@ -279,7 +290,8 @@ class Campaign:
             cols += [f"{d}.kind", f"{d}.value", f"{d}.offset", f"{d}.amplitude", f"{d}.frequency", f"{d}.phase",
                      f"{d}.low", f"{d}.high", f"{d}.hold", f"{d}.seed"]
         return cols + ["reference.kind", "reference.ax", "reference.ay", "reference.wx", "reference.wy",
-                       "reference.radius", "reference.omega", "reference.phase", "reference.cx", "reference.cy"]
+                       "reference.radius", "reference.omega", "reference.phase", "reference.cx", "reference.cy",
+                       "reference.scale", "reference.time_scale"]
 
     def parameters(self, index: int) -> dict:
         """The sampled parameters of case ``index`` as one flat row (None where a kind has no such field)."""
@@ -288,7 +300,8 @@ class Campaign:
         row["x0"], row["y0"], row["theta0"] = s["pose"]
         for d in ("d1", "d2"):
             row.update({f"{d}.{k}": v for k, v in s[d].items()})
-        row.update({f"reference.{k}": v for k, v in s["reference"].items()})
+        row.update({f"reference.{k}": v for k, v in s["reference"].items() if f"reference.{k}" in row})
+        row.update({f"reference.{k}": v for k, v in s["reference_draws"].items()})
         return row
 
 
@@ -388,7 +401,47 @@ def _perturbations(table, d_max: float) -> dict:
     return out
 
 
-def _reference(table, base: Scenario) -> dict:
+def _scaled_table(r: dict, scale: float, time_scale: float) -> dict:
+    """The table reference of a case: the campaign's waypoints with the positions times ``scale`` and the times
+    times ``time_scale`` (v_d scales by scale / time_scale, w_d by 1 / time_scale)."""
+    w = r["waypoints"]
+    return {"kind": "table", "t": [t * time_scale for t in w["t"]], "x": [x * scale for x in w["x"]],
+            "y": [y * scale for y in w["y"]], "periodic": w["periodic"]}
+
+
+def _table_kind(raw: dict, base: Scenario, folder: Path | None) -> dict:
+    """``[reference.table]``: the waypoints (read from ``file`` relative to ``folder``, or inline) and the ranges of
+    ``scale`` and ``time_scale`` (default 1); each corner of the two ranges must give a valid scenario (the
+    workspace is hardest at the largest scale, the actuators at the largest scale and the smallest time scale, the
+    stop time at the smallest time scale)."""
+    path = "reference.table"
+    periodic = raw.get("periodic", False)
+    if not isinstance(periodic, bool):
+        raise CampaignError(f"{path}.periodic: expected true or false, got {periodic!r:.60}")
+    spec = {"kind": "table", "periodic": periodic, **{k: raw[k] for k in ("file", "t", "x", "y") if k in raw}}
+    if "file" in spec and folder is None:
+        raise CampaignError(f"{path}.file: a shipped campaign has no folder to read it from; give t, x, y inline")
+    try:
+        spec = read_waypoints(spec, folder) if "file" in spec else spec
+        reference_from_dict(spec)
+    except (ScenarioError, ValueError) as exc:
+        raise CampaignError(f"{path}: {exc}") from None
+    out = {"waypoints": {k: spec[k] for k in ("t", "x", "y", "periodic")}}
+    out.update(_ranges(path, {"scale": raw.get("scale", 1.0), "time_scale": raw.get("time_scale", 1.0)},
+                       ("scale", "time_scale")))
+    for k in ("scale", "time_scale"):
+        if not out[k].low > 0:
+            raise CampaignError(f"{path}.{k}: must be > 0, got {out[k].low:g}")
+    for scale in (out["scale"].low, out["scale"].high):
+        for time_scale in (out["time_scale"].low, out["time_scale"].high):
+            try:
+                base.replace(reference=_scaled_table(out, scale, time_scale))
+            except ScenarioError as exc:
+                raise CampaignError(f"{path}: at scale = {scale:g}, time_scale = {time_scale:g}: {exc}") from None
+    return out
+
+
+def _reference(table, base: Scenario, folder: Path | None = None) -> dict:
     _table("reference", table, REFERENCE_KINDS)
     if not table:
         raise CampaignError(f"reference: give at least one of {', '.join(REFERENCE_KINDS)}")
@@ -400,6 +453,9 @@ def _reference(table, base: Scenario) -> dict:
             continue
         path = f"reference.{kind}"
         raw = dict(_table(path, table[kind], keys))
+        if kind == "table":
+            out[kind] = _table_kind(raw, base, folder)
+            continue
         raw.setdefault("cx", 0.0)
         raw.setdefault("cy", 0.0)
         if kind == "figure_eight":

@@ -292,3 +292,70 @@ def test_the_table_reads_back_exactly(tmp_path, fmt):
 def test_without_pyarrow_the_table_is_csv(monkeypatch):
     monkeypatch.setitem(sys.modules, "pyarrow.parquet", None)
     assert R.table_format() == "csv"
+
+
+# ----------------------------------------------------------------------------------------------- table references
+TABLE = """
+name = "laps"
+scenario = "lap"
+cases = 8
+seed = 3
+stop_time = 10.0
+
+[initial]
+x = [-1.0, 1.0]
+y = [-1.0, 1.0]
+heading_error = [-1.0, 1.0]
+
+[perturbations.constant]
+value = [-0.6, 0.6]
+
+[reference.table]
+file = "lap.csv"
+periodic = true
+scale = [0.8, 1.0]
+time_scale = [1.0, 1.5]
+"""
+
+
+@pytest.fixture
+def lap_folder(tmp_path):
+    from importlib import resources
+
+    (tmp_path / "lap.csv").write_text(resources.files("fmu_src").joinpath("scenarios/lap.csv").read_text())
+    return tmp_path
+
+
+def test_a_table_reference_campaign_scales_the_waypoints(lap_folder):
+    """[reference.table]: the waypoints of a CSV next to the campaign file, positions times ``scale`` and times
+    times ``time_scale``, both drawn per case and recorded as parameters; each case is a valid scenario."""
+    (lap_folder / "c.toml").write_text(TABLE)
+    c = C.load(lap_folder / "c.toml")
+    lap = Scenario.preset("lap").reference_spec
+    for i in range(c.cases):
+        p, ref = c.parameters(i), c.scenario_dict(i)["reference"]
+        assert p["reference.kind"] == "table" and 0.8 <= p["reference.scale"] <= 1.0
+        assert 1.0 <= p["reference.time_scale"] <= 1.5
+        assert ref["t"] == [t * p["reference.time_scale"] for t in lap["t"]]
+        assert ref["x"] == [x * p["reference.scale"] for x in lap["x"]] and ref["periodic"] is True
+        Scenario.from_dict(c.scenario_dict(i))
+    assert C.Campaign.from_dict(tomllib.loads(C.toml_text(c.to_dict()))).sample(5) == c.sample(5)
+
+
+@pytest.mark.parametrize("changes, message", [
+    ({"scale = [0.8, 1.0]": "scale = [0.8, 1.4]"},
+     "at scale = 1.4, time_scale = 1: reference: the trajectory leaves the workspace"),
+    ({'file = "lap.csv"': 'file = "none.csv"'}, "waypoint file"),
+    ({"periodic = true": "periodic = false", "stop_time = 10.0": "stop_time = 25.0"},
+     "at scale = 0.8, time_scale = 1: reference: "),
+])
+def test_a_table_campaign_is_checked_at_the_corners_of_its_ranges(lap_folder, changes, message):
+    """The largest scale leaves the workspace; a missing file; a lap that is not periodic and, at the smallest
+    time scale, ends (20 s) before the 25 s stop time."""
+    text = TABLE
+    for old, new in changes.items():
+        text = text.replace(old, new)
+    (lap_folder / "c.toml").write_text(text)
+    with pytest.raises(C.CampaignError, match=r"^reference.table: ") as err:
+        C.load(lap_folder / "c.toml")
+    assert message in str(err.value) and "\n" not in str(err.value)
