@@ -29,6 +29,7 @@ import logging
 import math
 import os
 import re
+import signal
 import tempfile
 import threading
 import time
@@ -170,8 +171,9 @@ def cluster(workers: int | None = None, scheduler: str | None = None):
         finally:
             client.close()
         return
-    local = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                         silence_logs=logging.ERROR)
+    with _sigint_ignored():  # the worker processes inherit it: Ctrl-C in a terminal stops the client, not them
+        local = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                             silence_logs=logging.ERROR)
     try:
         client = Client(local)
         try:
@@ -180,6 +182,22 @@ def cluster(workers: int | None = None, scheduler: str | None = None):
             client.close()
     finally:
         local.close()
+
+
+@contextlib.contextmanager
+def _sigint_ignored():
+    """SIGINT ignored while the block runs (in the main thread; elsewhere nothing changes), the handler restored
+    after.  A process started meanwhile keeps ignoring it (an ignored signal stays ignored across exec, and Python
+    then installs no KeyboardInterrupt handler), so a Ctrl-C sent to the terminal's process group reaches only
+    the client, which stops the campaign and closes the workers itself."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def check_out(out: Path, campaign: Campaign, resume: bool, root: Path | None) -> list[dict] | None:

@@ -1,7 +1,7 @@
 """Robustness campaigns on Dask (issue 9, "What it must show"): a 24-case campaign of the default distributions on
 2 local workers, the same numbers as each case run alone through ``orchestrator.run``, the same table from a second
-run, from a campaign stopped by SIGTERM, resumed, killed (SIGKILL) and resumed again, and from a real ``dask
-scheduler`` with two ``dask worker`` processes (one of them killed mid-campaign); a ``paper``-variant campaign whose
+run, from a campaign stopped by Ctrl-C, resumed, killed (SIGKILL) and resumed again, and from a real ``dask
+scheduler`` with two ``dask worker`` processes (one of them killed mid-campaign), and without pyarrow; a ``paper``-variant campaign whose
 failing cases fail alike when their reproducer runs alone; and the fmpy engine on a worker.
 
 Runs are short (5 s of simulated time, in-process engine) to keep CI cheap.
@@ -133,19 +133,20 @@ def test_the_same_numbers_as_each_case_run_alone(first, campaign):
 
 # ----------------------------------------------------------------------------------------------- stop, kill, resume
 def test_a_stopped_then_killed_campaign_resumes_to_the_same_table(first, tmp_path):
-    """SIGTERM: exit 143, one line, the finished batches kept; --resume continues, SIGKILL (client and workers)
-    mid-way; --resume again finishes without redoing a finished case, with the table of the uninterrupted run."""
+    """Ctrl-C (SIGINT to the whole process group, as a terminal sends it): exit 130, one line, no traceback of the
+    workers, the finished batches kept; --resume continues, SIGKILL (client and workers) mid-way; --resume again
+    finishes without redoing a finished case, with the table of the uninterrupted run."""
     out = tmp_path / "c"
     table = out / "cases.parquet"
     proc = _start([*OPTIONS, "--workers", "2", "--out", str(out)], tmp_path)
     _wait_rows(proc, table, 4)
-    os.kill(proc.pid, signal.SIGTERM)
+    os.killpg(proc.pid, signal.SIGINT)
     code = proc.wait(PATIENCE)
     err = proc.stderr.read()
-    assert code == 143 and "Traceback" not in err, err
+    assert code == 130 and "Traceback" not in err and "KeyboardInterrupt" not in err, err
     lines = [ln for ln in err.splitlines() if ln.strip()]
     match = re.fullmatch(r"unicycle-cosim: interrupted after (\d+) of 24 cases \(kept in .*cases\.parquet; "
-                         r"--resume continues\) \(SIGTERM\)", lines[-1])
+                         r"--resume continues\) \(SIGINT\)", lines[-1])
     assert match, err
     stopped = _rows(table)
     assert len(stopped) == int(match.group(1)) and 4 <= len(stopped) < CASES
@@ -281,3 +282,18 @@ def test_the_fmpy_engine_on_a_worker_gives_the_in_process_numbers(campaign, tmp_
     same = [k for k in alone if k not in VOLATILE | {"scenario", "variant", "engine", "tracking.verdict"}]
     assert {k: row[k] for k in same} == {k: alone[k] for k in same}
     assert _leftovers(tmp_path) == []
+
+
+def test_without_pyarrow_the_table_is_csv_and_resumes(campaign, monkeypatch, tmp_path):
+    """With pyarrow absent (as the client sees it) the rows go to cases.csv, read back exactly by --resume."""
+    from orchestrator import sweep_report
+
+    monkeypatch.setattr(sweep_report, "table_format", lambda: "csv")
+    small = campaign.with_overrides(cases=2, stop_time=0.5)
+    first = sweep(small, tmp_path / "csv", workers=1)
+    assert first.table.name == "cases.csv" and not (tmp_path / "csv" / "cases.parquet").exists()
+    more = sweep(small.with_overrides(cases=3), tmp_path / "csv", workers=1, resume=True)
+    assert more.ran == 1
+    rows = read_table(tmp_path / "csv" / "cases.csv")
+    assert _stable(rows[:2], keep=True) == _stable(first.rows, keep=True)
+    assert [r["case"] for r in rows] == [0, 1, 2] and rows[2]["tracking.final_error_norm"] > 0
