@@ -297,3 +297,27 @@ def test_without_pyarrow_the_table_is_csv_and_resumes(campaign, monkeypatch, tmp
     rows = read_table(tmp_path / "csv" / "cases.csv")
     assert _stable(rows[:2], keep=True) == _stable(first.rows, keep=True)
     assert [r["case"] for r in rows] == [0, 1, 2] and rows[2]["tracking.final_error_norm"] > 0
+
+
+# ----------------------------------------------------------------------------------------------- failing cases on a worker
+def test_a_case_that_raises_or_times_out_is_tried_twice_then_recorded(campaign):
+    """``run_batch`` as a worker runs it: a scenario that cannot be built raises at each of its two attempts, a case
+    longer than its timeout is stopped at each; both come back as errors with their traceback, and the next case of
+    the batch still runs."""
+    from orchestrator.sweep import run_batch
+
+    bad = campaign.scenario_dict(0)
+    bad["initial"]["pose"] = [9.0, 0.0, 0.0]  # outside the workspace
+    tasks = [{"case": 0, "variant": "corrected", "engine": "in-process", "scenario": bad, "timeout": 60.0},
+             {"case": 1, "variant": "corrected", "engine": "in-process", "scenario": campaign.scenario_dict(1),
+              "timeout": 0.2},
+             {"case": 2, "variant": "corrected", "engine": "in-process",
+              "scenario": {**campaign.scenario_dict(2), "stop_time": 0.2}, "timeout": 60.0}]
+    raised, slow, fine = run_batch(tasks)
+    assert raised["summary"] is None and raised["attempts"] == 2
+    assert raised["error"].startswith("ScenarioError: initial.pose: (x0, y0) = (9, 0) lies outside the workspace")
+    assert "Traceback (most recent call last)" in raised["traceback"]
+    assert slow["summary"] is None and slow["attempts"] == 2
+    assert re.fullmatch(r"timed out: longer than case_timeout = 0.2 s of wall time \(stopped (at t = [0-9.]+ s of "
+                        r"5 s|while designing the controller)\)", slow["error"]), slow["error"]
+    assert fine["summary"]["stop_time"] == 0.2 and fine["attempts"] == 1
