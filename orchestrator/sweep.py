@@ -264,18 +264,11 @@ def sweep(campaign: Campaign, out: str | Path, workers: int | None = None, sched
     workers = workers or os.cpu_count() or 1
     kept = check_out(out, campaign, resume, root)
     fmt = report.table_format()
-    if kept is None:
-        with Staged(out, "campaign folder", root=root) as folder:
-            (folder / CAMPAIGN_FILE).write_text(_campaign_text(campaign))
-        kept = []
-    else:  # resuming, perhaps with another number of cases: the first ones are the same (drawn from (seed, case))
-        report.write_file(out, CAMPAIGN_FILE, lambda p: Path(p).write_text(_campaign_text(campaign)))
     table = out / report.TABLE_NAMES[fmt]
-    rows = {(r["case"], r["variant"]): r for r in kept}
+    rows = {(r["case"], r["variant"]): r for r in kept or []}
     todo = [(c, v) for c in range(campaign.cases) for v in campaign.variants if (c, v) not in rows]
     total = campaign.cases * len(campaign.variants)
     t0 = time.perf_counter()
-    stop.check(f"before the campaign started (0 of {total} cases)")
 
     def save():
         ordered = [rows[k] for k in sorted(rows)]
@@ -285,6 +278,13 @@ def sweep(campaign: Campaign, out: str | Path, workers: int | None = None, sched
                 (out / other).unlink()
 
     with cluster(workers if scheduler is None else None, scheduler) as (client, n_workers, where):
+        stop.check(f"before the campaign started ({len(rows)} of {total} cases)")
+        if kept is None:  # the folder is written once the cluster answers, so a refusal leaves nothing
+            with Staged(out, "campaign folder", root=root) as folder:
+                (folder / CAMPAIGN_FILE).write_text(_campaign_text(campaign))
+        else:  # resuming, perhaps with another number of cases: the first ones are the same (drawn from (seed, i))
+            report.write_file(out, CAMPAIGN_FILE, lambda p: Path(p).write_text(_campaign_text(campaign)))
+        kept = kept or []
         size = batch_size(len(todo), n_workers)
         if announce:
             announce(f"campaign {campaign.name}: {total} cases ({len(rows)} done), engine {campaign.engine}, on "

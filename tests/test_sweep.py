@@ -321,3 +321,21 @@ def test_a_case_that_raises_or_times_out_is_tried_twice_then_recorded(campaign):
     assert re.fullmatch(r"timed out: longer than case_timeout = 0.2 s of wall time \(stopped (at t = [0-9.]+ s of "
                         r"5 s|while designing the controller)\)", slow["error"]), slow["error"]
     assert fine["summary"]["stop_time"] == 0.2 and fine["attempts"] == 1
+
+
+def test_a_scheduler_that_does_not_answer_is_refused_and_nothing_written(tmp_path, monkeypatch, capsys):
+    import socket
+
+    from orchestrator import sweep as sweep_module
+
+    monkeypatch.setattr(sweep_module, "CONNECT_TIMEOUT", 1.0)
+    with socket.socket() as s:  # a port nothing listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "none"
+    assert main(["sweep", "default", "--cases", "2", "--scheduler", f"tcp://127.0.0.1:{port}", "--out", str(out),
+                 "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert re.fullmatch(rf"unicycle-cosim: error: --scheduler tcp://127.0.0.1:{port}: no Dask scheduler answers "
+                        r"there in 1 s \(.*\)", err), err
+    assert list(tmp_path.iterdir()) == []
