@@ -10,7 +10,9 @@ to the last finished one (``campaign.json`` ``run.cases_wall_s``: after the clus
 before the report) and ``wall_time_s`` the whole call.
 
 * parallel efficiency = cases_wall_s(1 worker) / (2 cases_wall_s(2 workers)) (1.0: perfect halving);
-* per-case overhead = (cases_wall_s(1 worker) - loop) / cases, the loop's own time per case beside it.
+* per-case overhead = (cases_wall_s(1 worker) - loop) / cases, the loop's own time per case beside it;
+* a control: the speed-up of 2 local workers over 1 on 8 equal tasks of pure Python arithmetic (no imports, no
+  I/O), i.e. how much of two cores the machine offers at that moment (2.0 on an idle 2-core machine).
 
 Prints one JSON document with the figures of every round, the CPU and the load average before and after.  No
 assertions: the numbers are for the README.
@@ -43,6 +45,28 @@ def plain_loop(campaign) -> float:
     return time.perf_counter() - t0
 
 
+def burn(n: int) -> float:
+    """Pure Python arithmetic for the control measurement."""
+    x = 0
+    for i in range(n):
+        x += i * i
+    return float(x)
+
+
+def control(tasks: int = 8, n: int = 10_000_000) -> float:
+    """The speed-up of 2 workers over 1 on ``tasks`` equal pure-Python tasks (see the module docstring)."""
+    from orchestrator.sweep import cluster
+
+    times = {}
+    for workers in (1, 2):
+        with cluster(workers) as (client, _, _):
+            client.run(burn, 10)
+            t0 = time.perf_counter()
+            client.gather([client.submit(burn, n, pure=False) for _ in range(tasks)])
+            times[workers] = time.perf_counter() - t0
+    return times[1] / times[2]
+
+
 def one_sweep(campaign, workers: int, folder: Path) -> dict:
     from orchestrator.sweep import sweep
 
@@ -66,6 +90,7 @@ def main() -> None:
     rounds = []
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(args.rounds):
+            speedup = control()
             loop = plain_loop(campaign)
             one = one_sweep(campaign, 1, Path(tmp) / f"r{k}")
             two = one_sweep(campaign, 2, Path(tmp) / f"r{k}")
@@ -77,6 +102,7 @@ def main() -> None:
                     "dask_overhead_per_case_s": (one["cases_wall_s"] - loop) / args.cases,
                     "loop_per_case_s": loop / args.cases,
                     "dask_1_worker_over_loop": one["cases_wall_s"] / loop,
+                    "control_speedup_2_vs_1": speedup,
                 },
             })
     print(json.dumps({"cases": args.cases, "stop_time": args.stop_time, "machine_before": before,
