@@ -529,6 +529,7 @@ def test_build_allow_unverified_records_it_in_the_fmu(tmp_path, monkeypatch):
         return path
 
     monkeypatch.setattr(package, "build_fmu", fake_build_fmu)
+    monkeypatch.setattr(package, "write_system_files", lambda out_dir, scenario: None)  # made from real FMUs only
     out = tmp_path / "fmus"
     assert main(["build", "--out-dir", str(out), "--quiet", "--allow-unverified"]) == EXIT_OK
     designs = {k: json.loads(v) for k, v in seen["UnicycleController"].items() if k.startswith("design-")}

@@ -600,8 +600,9 @@ def _print_counts(capsys, title: str) -> int:
 @pytest.fixture
 def fake_builds(monkeypatch):
     """``package.build_fmu`` (pythonfmu and the C compiler) replaced by a stand-in that writes a file that is not an
-    FMU, unless ``state["on"]`` (the explicit real build); counts both."""
-    real_build = package.build_fmu
+    FMU, unless ``state["on"]`` (the explicit real build); counts both.  The loop's system files (SSP, OSP,
+    container), which are made from the FMUs, get stand-ins alike."""
+    real_build, real_systems = package.build_fmu, package.write_system_files
     names = {script: name for name, script in package.MODELS.items()}
     state = {"on": False, "real": 0, "fake": 0}
 
@@ -614,7 +615,16 @@ def fake_builds(monkeypatch):
         path.write_bytes(b"not an FMU: stand-in build of tests/test_cli_fuzz.py\n")
         return path
 
+    def write_system_files(out_dir, scenario):
+        if state["on"]:
+            return real_systems(out_dir, scenario)
+        paths = [Path(out_dir) / name for name in package.SYSTEM_FILES]
+        for path in paths:
+            path.write_bytes(b"stand-in system file of tests/test_cli_fuzz.py\n")
+        return paths
+
     monkeypatch.setattr(package, "build_fmu", build_fmu)
+    monkeypatch.setattr(package, "write_system_files", write_system_files)
     return state
 
 

@@ -362,7 +362,7 @@ def test_default_results_folder_stays_inside_results_for_any_scenario_name(tmp_p
     work.mkdir(parents=True)
     monkeypatch.chdir(work)
     evil = dataclasses.replace(Scenario.preset("paper"), name="../../escape")
-    monkeypatch.setattr(api, "resolve_scenario", lambda _: evil)  # the CLI imports it when a command runs
+    monkeypatch.setattr(api, "resolve_scenario", lambda *_args, **_kwargs: evil)  # the CLI imports it when a command runs
     for argv in (["run", *SHORT], ["design", "--quiet"]):
         code, err = main(capsys, *argv)
         assert code == EXIT_USAGE and "does not lie inside results/" in one_line(err), err
