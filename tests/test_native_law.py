@@ -5,7 +5,8 @@ in-process Python law with the sqp solver (the solver the native MPC runs).
 * Open loop: the native law is fed the poses and references of an in-process closed-loop run of the Python law and
   must give its v, omega and every diagnostic at every step, to the last bit (the issue asks 1e-9; the C law follows
   the Python law's order of operations), ``mpc_solve_time`` (a measured wall time) only where it is positive:
-  the 40 s paper run of each variant, and 20 random cases (``tests/cases.py``, corrected, 20 s each) run with
+  the 40 s paper run of each variant, and 5 random cases (``tests/cases.py``, corrected, 20 s each; the 20 cases
+  of the issue are run through the controller FMU by ``tests/test_native_controller.py``, which drives this law) run with
   the paper scenario's design (a design depends on the start pose only through the initial predictor box, which
   the corrected law re-initialises at its first step; both sides use the same design, so the comparison is exact
   all the same, and one library serves).
@@ -39,7 +40,7 @@ from orchestrator.results import COMMANDS, POSE, REFERENCE
 DT = 1e-3
 OUTPUTS = (*COMMANDS, *DIAGNOSTIC_NAMES)
 WALL = OUTPUTS.index("mpc_solve_time")
-SEEDS = range(20)
+SEEDS = range(5)  # the 20 cases: tests/test_native_controller.py (the FMU around this law)
 RANDOM_STOP = 20.0
 D = ctypes.c_double
 P = ctypes.POINTER
