@@ -1,6 +1,8 @@
-"""Shared fixtures: the dummy FMU (built once per session) and the C FMI host."""
+"""Shared fixtures: the dummy FMU, the product FMUs of both kinds (built once per session, shared by the
+pytest-xdist workers) and the C FMI host."""
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import shutil
@@ -16,12 +18,32 @@ TESTS = Path(__file__).resolve().parent
 FUZZ_SCALE = max(1, int(os.environ.get("UNICYCLE_FUZZ_SCALE", "1")))
 
 
+def built_once(tmp_path_factory, name: str, build) -> Path:
+    """``build(folder)`` run once per test session, also when pytest-xdist runs the tests in several worker
+    processes: the first worker to ask builds under a file lock in the session's common temporary folder, the others
+    wait and get the same folder (treat it as read-only).  Returns the folder (which ``build`` creates)."""
+    base = tmp_path_factory.getbasetemp()
+    root = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+    folder, done = root / f"shared-{name}", root / f"shared-{name}.done"
+    with open(root / f"shared-{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not done.exists():
+            shutil.rmtree(folder, ignore_errors=True)  # a build that failed in another worker
+            build(folder)
+            done.touch()
+    return folder
+
+
 @pytest.fixture(scope="session")
 def dummy_fmu(tmp_path_factory) -> Path:
     """The test model ``tests/fmus/dummy_model.py`` built into an FMU."""
     from fmu_src.fmi.build import build_fmu
 
-    return build_fmu(TESTS / "fmus" / "dummy_model.py", tmp_path_factory.mktemp("fmu"))
+    def build(folder):
+        folder.mkdir()
+        build_fmu(TESTS / "fmus" / "dummy_model.py", folder)
+
+    return next(built_once(tmp_path_factory, "dummy_fmu", build).glob("*.fmu"))
 
 
 @pytest.fixture(scope="session")
@@ -80,9 +102,7 @@ def product_fmu_dir(tmp_path_factory, scenario) -> Path:
     folder before changing anything in it)."""
     from fmu_src.fmi.package import build_all
 
-    out = tmp_path_factory.mktemp("product_fmus")
-    build_all(scenario, "corrected", out)
-    return out
+    return built_once(tmp_path_factory, "product_fmus", lambda folder: build_all(scenario, "corrected", folder))
 
 
 @pytest.fixture(scope="session")
@@ -92,9 +112,8 @@ def native_fmu_dir(tmp_path_factory) -> Path:
     from fmu_src.native.package import build_native
     from fmu_src.scenario import Scenario
 
-    out = tmp_path_factory.mktemp("native_fmus") / "fmus"
-    build_native(Scenario.preset("paper").replace(mpc={"solver": "sqp"}), "corrected", out)
-    return out
+    sqp = Scenario.preset("paper").replace(mpc={"solver": "sqp"})
+    return built_once(tmp_path_factory, "native_fmus", lambda folder: build_native(sqp, "corrected", folder))
 
 
 @pytest.fixture(scope="session")
