@@ -15,6 +15,11 @@ def simulate(scenario, design, stop_time: float, step: float, progress=None, sto
     """Run the loop from 0 to ``stop_time``; the law is evaluated at every point k*step, k = 0..N, and the plant
     stepped N times with the command held (zero-order hold).  Returns (signals, wall_time_s).
 
+    The reference is sampled where a co-simulation master has the reference FMU: it steps the FMU from t_(k-1) by
+    the step, so its outputs are at t_(k-1) + step, which differs from k*step in the last bit at some points (436 of
+    the first 2,000 at 1 ms); the MPC can amplify such a difference, and sampling alike makes this loop and the
+    Gauss-Seidel co-simulation the same run, to the last bit.
+
     ``progress(t, stop_time)`` is called as the simulated time t advances and once at the end; ``stop`` (a
     ``fmu_src.outputs.Stop``) is checked before every step (``Interrupted``)."""
     stop = stop or Stop()
@@ -30,7 +35,7 @@ def simulate(scenario, design, stop_time: float, step: float, progress=None, sto
         t = k * step
         if stop.requested:
             stop.check(f"at t = {t:.6g} s of {stop_time:g} s")
-        r = ref.sample(t)
+        r = ref.sample(t if k == 0 else (k - 1) * step + step)
         pose = plant.pose
         rv = (r.x, r.y, r.theta, r.v, r.omega)
         v, w, diag = law.step(t, pose, rv, step)

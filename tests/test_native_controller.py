@@ -9,12 +9,11 @@
   first MPC instant; both sides use the same design, so the comparison is exact all the same).
 * Closed loop: ``run(kind="native")`` (fmpy, Gauss-Seidel) and the C loop master (``tests/host/fmi2_loop.c``,
   under ``env -i PATH=/usr/bin:/bin``) give the signals and summary figures (times to the ms step, values to
-  1e-9) of the Python law with the sqp solver and ``plant_model`` in one loop, with the reference sampled at the
-  times a co-simulation samples it: a master steps the reference FMU from t_k = k h by h, so its outputs are at
-  t_k + h, which differs from k h (what ``orchestrator.inprocess`` samples) in the last bit at some steps (436 of
-  the first 2000).  The sqp MPC amplifies that: against ``orchestrator.inprocess`` itself the 40 s paper run
-  diverges from step 577 on (one MPC instant fails, 73 instead of 72 calls, settling to 0.01 at 7.019 s instead of
-  7.007 s), for the native and, for the same reason, the pythonfmu FMUs.
+  1e-9) of the in-process loop (``orchestrator.inprocess``: the Python law with the sqp solver and ``plant_model``).
+  That loop samples the reference where a master has the reference FMU, at t_(k-1) + h, which differs from k h in
+  the last bit at some steps (436 of the first 2000); when it sampled at k h, the sqp MPC amplified the difference
+  and the 40 s paper run diverged from step 577 on (one MPC instant failed, 73 instead of 72 calls, settling to
+  0.01 at 7.019 s instead of 7.007 s).
 * FMU state: save at 1 s (an MPC instant), 1.025 s (inside an MPC application interval, the command held), 5 s
   (state feedback); restore; the continuation is bit-identical, also from the serialised state in a fresh instance.
 * Bad inputs in MPC and in feedback mode are fmi2Error with a message naming the input.
@@ -170,8 +169,9 @@ def test_native_controller_equals_the_sqp_law_over_the_paper_run(native_dir, pap
     fmu = replay(native_dir, tmp_path, signals, variant)
     assert_same_as_law(fmu, recorded(signals, OUTPUTS), 1e-9)
     calls, failures = signals["mpc_calls"][-1], signals["mpc_failures"][-1]
-    if variant == "corrected":  # the MPC in charge first, then the state feedback: both paths were compared
-        assert signals["mode"][0] == 1 and signals["mode"][-1] == 0 and calls > 50 and failures == 0
+    if variant == "corrected":  # the MPC in charge first, then the state feedback: both paths were compared, and
+        # the fallback of a failed solve too (t = 0.65 s: the sqp iteration cap)
+        assert signals["mode"][0] == 1 and signals["mode"][-1] == 0 and calls > 50 and failures == 1
     elif variant == "paper":  # E_f of (22) is empty: every MPC instant counted as infeasible
         assert calls == failures > 0 and set(signals["mpc_status"][signals["mpc_calls"] > 0]) == {3}
     else:  # the published numbers: Problem 1 attempted by the generated MPC at every instant
@@ -215,27 +215,9 @@ def assert_same_figures(got: dict, want: dict) -> None:
             assert x == y, (key, x, y)
 
 
-def python_loop_at_master_times(scenario: Scenario, design, stop_time: float) -> np.ndarray:
-    """The closed loop of the Python law and ``plant_model`` as ``orchestrator.inprocess`` runs it, except that the
-    reference is sampled where a co-simulation master has the reference FMU: at t_(k-1) + h."""
-    law, ref = ControlLaw(design), scenario.reference()
-    plant = UnicyclePlant(scenario.pose0, scenario.d1, scenario.d2)
-    n = round(stop_time / DT)
-    rows = []
-    for k in range(n + 1):
-        t = k * DT
-        r = ref.sample(0.0 if k == 0 else (k - 1) * DT + DT)
-        rv, pose = (r.x, r.y, r.theta, r.v, r.omega), plant.pose
-        v, w, diag = law.step(t, pose, rv, DT)
-        rows.append((t, *pose, *rv, v, w, *diag.values()))
-        if k < n:
-            plant.step(t, DT, v, w)
-    return to_array(rows)
-
-
 @pytest.fixture(scope="session")
 def python_loop(sqp_scenario, sqp_designs) -> np.ndarray:
-    return python_loop_at_master_times(sqp_scenario, sqp_designs[VARIANT], sqp_scenario.stop_time)
+    return inprocess.simulate(sqp_scenario, sqp_designs[VARIANT], sqp_scenario.stop_time, DT)[0]
 
 
 def assert_same_loop(got: np.ndarray, want: np.ndarray, scenario: Scenario) -> None:
