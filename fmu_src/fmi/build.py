@@ -69,7 +69,7 @@ from typing import Dict, Iterable, Mapping, Optional, Union
 from . import _boot, model_description, shim
 from .slave import PARAMETERS_FILE, BaseSlave
 
-__all__ = ["build_fmu", "environment_record", "libpython_path", "ENV_FILE", "BUNDLE_FILE", "BOOT_MODULE"]
+__all__ = ["build_fmu", "write_fmu_archive", "environment_record", "libpython_path", "ENV_FILE", "BUNDLE_FILE", "BOOT_MODULE"]
 
 ENV_FILE = _boot.ENV_FILE
 BUNDLE_FILE = _boot.BUNDLE_FILE
@@ -349,13 +349,19 @@ def build_fmu(
         files[f"binaries/linux64/{model_id}.so"] = shim_path.read_bytes()
 
         target = out_dir / f"{model_id}.fmu"
-        partial = out_dir / f".{model_id}.{os.getpid()}.fmu.partial"
-        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
-            for name in sorted(files):
-                info = zipfile.ZipInfo(name, date_time=_ZIP_TIME)
-                info.compress_type = zipfile.ZIP_DEFLATED
-                mode = 0o755 if name.startswith("binaries/") else 0o644
-                info.external_attr = (stat.S_IFREG | mode) << 16
-                zf.writestr(info, files[name])
-        os.replace(partial, target)
+        write_fmu_archive(target, files)
     return target
+
+
+def write_fmu_archive(target: Path, files: Mapping[str, bytes]) -> None:
+    """A reproducible FMU archive of ``files`` ({archive name: content}; sorted entries, fixed time stamps,
+    binaries executable), written beside ``target`` and renamed onto it (both FMU kinds are written by this)."""
+    partial = target.with_name(f".{target.stem}.{os.getpid()}.fmu.partial")
+    with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
+        for name in sorted(files):
+            info = zipfile.ZipInfo(name, date_time=_ZIP_TIME)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            mode = 0o755 if name.startswith("binaries/") else 0o644
+            info.external_attr = (stat.S_IFREG | mode) << 16
+            zf.writestr(info, files[name])
+    os.replace(partial, target)

@@ -20,17 +20,15 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import stat
 import tempfile
 import uuid
 import warnings
-import zipfile
 from pathlib import Path
 from xml.etree.ElementTree import Element, SubElement, tostring
 
 from fmu_src.design import VARIANTS, DesignError, design
 from fmu_src.fmi import model_description
+from fmu_src.fmi.build import write_fmu_archive
 from fmu_src.fmi.package import STAMP, _source_digest, fmu_digests, start_values
 from fmu_src.fmi.slave import BaseSlave, Var
 from fmu_src.outputs import Staged, Stop
@@ -47,7 +45,6 @@ GENERATION_TOOL = "fmu_src.native (C99 + FMI 2.0 co-simulation layer)"
 #: reference kinds the native reference computes (fmu_src/native/reference.c)
 REFERENCE_KINDS = ("figure_eight", "circle")
 _INT32 = (-2 ** 31, 2 ** 31 - 1)
-_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 _C_ENUMS = {
     "type": {"Real": "FMI2L_REAL", "Integer": "FMI2L_INTEGER", "Boolean": "FMI2L_BOOLEAN", "String": "FMI2L_STRING"},
     "causality": {"parameter": "FMI2L_PARAMETER", "calculatedParameter": "FMI2L_CALCULATED_PARAMETER",
@@ -191,19 +188,6 @@ def _controller_sources(designs: dict, folder: Path) -> list[Path]:
     return [NATIVE_DIR / "law.c", *write_mpc_sources(designs, folder)]
 
 
-def _write_fmu(target: Path, files: dict[str, bytes]) -> None:
-    """A reproducible FMU archive (sorted entries, fixed time stamps), written beside ``target`` and renamed."""
-    partial = target.with_name(f".{target.stem}.{os.getpid()}.fmu.partial")
-    with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
-        for name in sorted(files):
-            info = zipfile.ZipInfo(name, date_time=_ZIP_TIME)
-            info.compress_type = zipfile.ZIP_DEFLATED
-            mode = 0o755 if name.startswith("binaries/") else 0o644
-            info.external_attr = (stat.S_IFREG | mode) << 16
-            zf.writestr(info, files[name])
-    os.replace(partial, target)
-
-
 def build_model(name: str, starts: dict, designs: dict, work: Path, out_dir: Path,
                 resources: dict[str, bytes]) -> Path:
     """Compile and package the native FMU ``name`` into ``out_dir``; generated files go into ``work``."""
@@ -228,7 +212,7 @@ def build_model(name: str, starts: dict, designs: dict, work: Path, out_dir: Pat
              f"binaries/linux64/{name}.so": library.read_bytes(),
              **{f"resources/{k}": v for k, v in resources.items()}}
     target = out_dir / f"{name}.fmu"
-    _write_fmu(target, files)
+    write_fmu_archive(target, files)
     return target
 
 
