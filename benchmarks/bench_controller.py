@@ -21,14 +21,13 @@ over ``--repeat`` repetitions (of the per-run median, for the per-step figures).
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import time
 import warnings
 
 import numpy as np
 
-from machine import machine  # benchmarks/machine.py, beside this script
+from machine import machine, publish  # benchmarks/machine.py, beside this script
 
 from fmu_src.design import VARIANTS, design
 from fmu_src.law import FEEDBACK, ControlLaw, LawInputError
@@ -138,14 +137,7 @@ def main() -> None:
         "in_process_real_time_factor": _spread([sc.stop_time / w
                                                 for w in report["run"]["in_process_40s_wall_s_all"]]),
     }
-    after = machine()
-    report["machine"] = {"cpu": before["cpu"], "cores": before["cores"],
-                         "load_average_before": before["load_average_1_5_15"],
-                         "load_average_after": after["load_average_1_5_15"]}
-    print(json.dumps(report, indent=2))
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(report, fh, indent=2)
+    publish(report, before, args.json)
 
 
 if __name__ == "__main__":

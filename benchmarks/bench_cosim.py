@@ -19,14 +19,13 @@ co-simulation faster than 10 times real time (under 4 s).
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import tempfile
 import time
 import warnings
 from pathlib import Path
 
-from machine import machine  # benchmarks/machine.py, beside this script
+from machine import machine, publish  # benchmarks/machine.py, beside this script
 
 from fmu_src.fmi.package import build_all
 from fmu_src.scenario import Scenario
@@ -114,14 +113,7 @@ def main() -> None:
     }
     report["targets"] = {"ratio_max": TARGET_RATIO, "cosim_wall_s_max": TARGET_COSIM_S,
                          "ratio_met": ratio <= TARGET_RATIO, "cosim_wall_met": gs["wall_s_min"] < TARGET_COSIM_S}
-    after = machine()
-    report["machine"] = {"cpu": before["cpu"], "cores": before["cores"],
-                         "load_average_before": before["load_average_1_5_15"],
-                         "load_average_after": after["load_average_1_5_15"]}
-    print(json.dumps(report, indent=2))
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(report, fh, indent=2)
+    publish(report, before, args.json)
 
 
 if __name__ == "__main__":

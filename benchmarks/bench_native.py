@@ -27,7 +27,6 @@ load average before and after): absolute times depend on it and on what else run
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import subprocess
@@ -39,7 +38,7 @@ import zipfile
 from pathlib import Path
 
 import numpy as np
-from machine import machine  # benchmarks/machine.py, beside this script
+from machine import machine, publish  # benchmarks/machine.py, beside this script
 
 from fmu_src.scenario import Scenario
 from orchestrator.api import run
@@ -237,14 +236,7 @@ def main() -> None:
         "mpc_p95_met": mpc["p95"] < TARGETS["mpc_p95_s_max"],
         "mpc_max_met": mpc["max"] < TARGETS["mpc_max_fraction_of_h"] * h,
     }
-    after = machine()
-    report["machine"] = {"cpu": before["cpu"], "cores": before["cores"],
-                         "load_average_before": before["load_average_1_5_15"],
-                         "load_average_after": after["load_average_1_5_15"]}
-    print(json.dumps(report, indent=2))
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(report, fh, indent=2)
+    publish(report, before, args.json)
 
 
 if __name__ == "__main__":
