@@ -33,7 +33,7 @@ from conftest import fmi2_callbacks
 from fmpy import read_model_description
 from fmpy.fmi2 import fmi2Real
 from test_product_fmus import (  # noqa: F401 - the generic tests, collected here on the native FMUs
-    NAMES, Fmu, _rollback, assert_same_run, open_fmu, test_c_host_matches_fmpy, test_calls_in_the_wrong_state,
+    NAMES, Fmu, _rollback, assert_same_run, open_fmu, refused, test_c_host_matches_fmpy, test_calls_in_the_wrong_state,
     test_every_variable_has_a_description_and_its_unit, test_instantiate_free_cycles_in_one_process,
     test_invalid_parameters_are_error_at_exit_initialization, test_libcosim_matches_fmpy,
     test_non_finite_input_is_error_naming_the_variable, test_non_positive_or_non_finite_step_is_error,
@@ -303,19 +303,6 @@ def value_offset(inst: Fmu, blob: bytes, name: str) -> int:
         else:
             at += 8 if var.type == "Real" else 4
     raise KeyError(name)
-
-
-def refused(inst: Fmu, blob: bytes) -> str:
-    """Deserialise ``blob`` (and set it if that passed): fmi2Error; the log of the refusal."""
-    handle = ctypes.c_void_p()
-    inst.messages.clear()
-    status = inst.dll.fmi2DeSerializeFMUstate(inst.c, ctypes.create_string_buffer(blob, len(blob)),
-                                              ctypes.c_size_t(len(blob)), ctypes.byref(handle))
-    if status == OK:
-        status = inst.dll.fmi2SetFMUstate(inst.c, handle)
-        inst.fmu.freeFMUstate(handle)
-    assert status == ERROR, inst.messages
-    return " ".join(m for _, m in inst.messages)
 
 
 def test_bad_state_blobs_are_refused_and_the_plant_goes_on(fmu_dirs, closed_loop):

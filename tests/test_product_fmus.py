@@ -356,8 +356,8 @@ def test_plant_state_rollback_and_serialisation(fmu_dirs, closed_loop, t_save):
     assert not np.array_equal(first[0], first[-1])  # it moved
 
 
-def _refuse(inst: Fmu, blob: bytes) -> str:
-    """Deserialise and set ``blob``; assert fmi2Error; return the log text of the refusal."""
+def refused(inst: Fmu, blob: bytes) -> str:
+    """Deserialise ``blob`` (and set it if that passed); assert fmi2Error; return the log text of the refusal."""
     handle = ctypes.c_void_p()
     inst.messages.clear()
     status = inst.dll.fmi2DeSerializeFMUstate(inst.c, ctypes.create_string_buffer(blob, len(blob)),
@@ -365,7 +365,7 @@ def _refuse(inst: Fmu, blob: bytes) -> str:
     if status == OK:
         status = inst.dll.fmi2SetFMUstate(inst.c, handle)
         inst.fmu.freeFMUstate(handle)
-    assert status == ERROR
+    assert status == ERROR, inst.messages
     return " ".join(m for _, m in inst.messages)
 
 
@@ -381,11 +381,11 @@ def test_forged_or_foreign_states_are_refused_and_the_controller_goes_on(fmu_dir
     a = open_fmu(fmu_dirs, "UnicycleController", "a")  # made last: fmpy's logger proxy reports to it
     a.drive(inputs[:1020]), twin.drive(inputs[:1020])  # MPC phase, inside an application interval
     good = bytes(a.fmu.serializeFMUstate(a.fmu.getFMUstate()))
-    text = _refuse(a, tamper_state(good, lambda p: p["variables"].update(variant="../../../../etc/passwd")))
+    text = refused(a, tamper_state(good, lambda p: p["variables"].update(variant="../../../../etc/passwd")))
     assert "'variant'" in text and "must be one of" in text
-    text = _refuse(a, tamper_state(good, lambda p: p["variables"].update(variant="paper")))
+    text = refused(a, tamper_state(good, lambda p: p["variables"].update(variant="paper")))
     assert "internal" in text  # the paper law's state has another shape
-    assert "belongs to model 'UnicyclePlant'" in _refuse(a, plant_blob)
+    assert "belongs to model 'UnicyclePlant'" in refused(a, plant_blob)
     assert_same_run(a, a.drive(inputs[1020:1100]), twin.drive(inputs[1020:1100]))
     a.free()
     twin.free()

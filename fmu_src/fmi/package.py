@@ -103,6 +103,24 @@ def _design_resource(d) -> bytes:
     return (json.dumps(data, indent=2) + "\n").encode()
 
 
+def check_variant(variant: str) -> None:
+    """``DesignError`` unless ``variant`` is one of ``VARIANTS``."""
+    if variant not in VARIANTS:
+        raise DesignError(f"unknown variant {variant!r}; expected one of {', '.join(VARIANTS)}")
+
+
+def design_variants(scenario: Scenario, variant: str, allow_unverified: bool, stop: Stop) -> dict:
+    """The design of every variant, {variant: Design}, the requested ``variant`` first (so that its
+    ``VerificationError`` is the one raised); ``stop`` is checked before each (both FMU kinds carry all three)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        made = {}
+        for v in sorted(VARIANTS, key=lambda v: v != variant):
+            stop.check("while building the FMUs")
+            made[v] = design(scenario, v, allow_unverified)
+    return made
+
+
 def build_all(scenario: Scenario, variant: str, out_dir: str | Path, allow_unverified: bool = False,
               stop: Stop | None = None) -> list[Path]:
     """Build the three FMUs into the folder ``out_dir``, replacing it as a whole; return their paths (reference,
@@ -114,15 +132,9 @@ def build_all(scenario: Scenario, variant: str, out_dir: str | Path, allow_unver
     requested (``out_dir`` is then left as it was).
     """
     stop = stop or Stop()
-    if variant not in VARIANTS:
-        raise DesignError(f"unknown variant {variant!r}; expected one of {', '.join(VARIANTS)}")
+    check_variant(variant)
     with Staged(out_dir, "FMU folder") as tmp:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            made = {}
-            for v in sorted(VARIANTS, key=lambda v: v != variant):
-                stop.check("while building the FMUs")
-                made[v] = design(scenario, v, allow_unverified)
+        made = design_variants(scenario, variant, allow_unverified, stop)
         designs = {f"design-{v}.json": _design_resource(made[v]) for v in VARIANTS}
         starts = start_values(scenario, variant)
         scenario_json = json.dumps(scenario.to_dict(), indent=1, sort_keys=True).encode()

@@ -22,14 +22,12 @@ import hashlib
 import json
 import tempfile
 import uuid
-import warnings
 from pathlib import Path
 from xml.etree.ElementTree import Element, SubElement, tostring
 
-from fmu_src.design import VARIANTS, DesignError, design
 from fmu_src.fmi import model_description
 from fmu_src.fmi.build import write_fmu_archive
-from fmu_src.fmi.package import STAMP, _source_digest, fmu_digests, start_values
+from fmu_src.fmi.package import STAMP, _source_digest, check_variant, design_variants, fmu_digests, start_values
 from fmu_src.fmi.slave import BaseSlave, Var
 from fmu_src.outputs import Staged, Stop
 from fmu_src.scenario import Scenario, ScenarioError
@@ -234,17 +232,11 @@ def build_native(scenario: Scenario, variant: str, out_dir: str | Path, allow_un
     left as it was).
     """
     stop = stop or Stop()
-    if variant not in VARIANTS:
-        raise DesignError(f"unknown variant {variant!r}; expected one of {', '.join(VARIANTS)}")
+    check_variant(variant)
     _check_scenario(scenario)
     starts = start_values(scenario, variant)
     with Staged(out_dir, "FMU folder") as tmp:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            designs = {}
-            for v in sorted(VARIANTS, key=lambda v: v != variant):
-                stop.check("while building the FMUs")
-                designs[v] = design(scenario, v, allow_unverified)
+        designs = design_variants(scenario, variant, allow_unverified, stop)
         resources = {"scenario.json": json.dumps(scenario.to_dict(), indent=1, sort_keys=True).encode()}
         names = []
         with tempfile.TemporaryDirectory(prefix="unicycle_native_") as work:
