@@ -18,9 +18,9 @@ from .outputs import TOOL
 
 VARIANTS = ("paper", "paper-published", "corrected")
 DEFAULT_VARIANT = "corrected"
-#: the MPC's NLP solvers (``mpc.solver`` of the scenario and of the design; ``fmu_src.mpc``): casadi's IPOPT, or
-#: its sqpmethod with the qrqp QP solver (the one the native controller FMU runs as generated C)
-MPC_SOLVERS = ("ipopt", "sqp")
+#: the MPC's NLP solvers (``mpc.solver`` of the scenario and of the design; ``fmu_src.mpc``): the real-time
+#: iteration (the default, and what the native controller FMU runs as generated C), or IPOPT solved to convergence
+MPC_SOLVERS = ("rti", "ipopt")
 
 
 class DesignError(RuntimeError):

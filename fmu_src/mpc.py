@@ -3,19 +3,23 @@ the MPC of correction 7 on the sliding dynamics (16) for the corrected variant.
 
 Both build their NLP once, as one symbolic problem solved by either of two solvers (``SOLVERS``):
 
+``"rti"`` (the default of every path)
+    the real-time iteration (``RealTimeIteration``): one SQP iteration per sample with a full step, warm-started
+    from the previous sample's solution and multipliers; the exact Hessian of the Lagrangian is made positive
+    definite by eigenvalue clipping (casadi ``convexify``), and the QP is solved by the dense active-set solver
+    DAQP (casadi's ``daqp`` conic).  The work per sample is bounded (one linearisation, one QP of at most DAQP's
+    iteration limit); the native controller FMU runs the same two casadi functions as generated C
+    (``fmu_src.native.mpc_codegen``), to the last bit.
 ``"ipopt"``
-    casadi's IPOPT interface (interior point), warm-started from the previous solution and multipliers.
-``"sqp"``
-    casadi's ``sqpmethod`` with the ``qrqp`` active-set QP solver, warm-started likewise.  Its options
-    (``SQP_OPTIONS``) print nothing and measure no time, so that the C code casadi generates from it
-    (``fmu_src.native.mpc_codegen``) runs the same iterations.
+    casadi's IPOPT interface (interior point) solved to convergence, warm-started from the previous solution and
+    multipliers: the reference solution of the same NLP.
 
-Success rule (both solvers): the solver reports convergence and every number of the solution and its multipliers
-is finite.  For sqp, convergence is ``stats()["return_status"] == "Solve_Succeeded"`` (primal infeasibility
-< ``tol_pr`` and dual infeasibility < ``tol_du`` before ``SQP_MAX_ITER`` iterations); reaching the iteration cap
-(``"Maximum_Iterations_Exceeded"``) or a step below ``min_step_size`` without convergence
-(``"Search_Direction_Becomes_Too_Small"``) is a failure.  casadi's generated C returns 0 in all three cases, so
-the generator patches it to return the same verdict (``mpc_codegen``).  An optional wall-clock budget
+Success rule.  rti: the QP was solved to optimality (DAQP's exit flag, casadi's ``success``), its linearisation
+evaluated without error (e.g. no eigenvalue computation past ``CONVEXIFY["max_iter_eig"]``) and every number of
+the new iterate and multipliers is finite.  Since the corrected MPC's only hard constraints are linear in the
+controls and every state constraint is soft, its QP is feasible by construction, so a failure is a genuine one; the
+Problem 1 of the paper variants keeps its hard constraints (as the paper writes it), so there an infeasible QP is
+a failure.  ipopt: the solver reports convergence and every number is finite.  An optional wall-clock budget
 (``time_budget_s``) counts a slower solve as failed, which makes runs depend on the machine.
 
 A failed solve is reported (``success`` false), never yields NaN and resets the warm start: the law then falls
@@ -47,44 +51,67 @@ _IPOPT = {
 }
 _IPOPT_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
-#: the iteration cap of the sqp solver: reaching it is a failure
-SQP_MAX_ITER = 50
-#: sqpmethod + qrqp, exact Hessian, L1 merit line search; silent and deterministic (no timing, no printing).
-#: tol_du 1e-4 on the unscaled Lagrangian gradient (the slack penalties are 1e4); 10 line-search steps; each QP
-#: capped at 100 active-set iterations (a QP that stops there still gives the step it has, in Python and in C).
-SQP_OPTIONS = {
-    "qpsol": "qrqp",
-    "max_iter": SQP_MAX_ITER,
-    "tol_pr": 1e-6,
-    "tol_du": 1e-4,
-    "max_iter_ls": 10,
-    "print_header": False,
-    "print_iteration": False,
-    "print_status": False,
-    "print_time": False,
-    "error_on_fail": False,
-    "qpsol_options": {"max_iter": 100, "print_iter": False, "print_header": False, "print_info": False,
-                      "error_on_fail": False},
-}
-SQP_OK = "Solve_Succeeded"
-SQP_ITERATION_CAP = "Maximum_Iterations_Exceeded"
-#: the status of a solve that converged but took longer than its wall-clock budget
+#: the Hessian's convexification in the real-time iteration (casadi ``convexify``): eigenvalues below ``margin`` are
+#: set to it.  The slacks enter the cost linearly, so their directions get the margin as curvature.  casadi's
+#: default of 200 Jacobi sweeps failed in about 1 % of the corrected variant's solves; 1000 never did
+#: (``benchmarks/bench_mpc_solvers.py``)
+CONVEXIFY = {"strategy": "eigen-clip", "margin": 1e-7, "max_iter_eig": 1000}
+#: the QP solver of the real-time iteration (casadi conic plugin), with its default settings
+QP_SOLVER = "daqp"
+#: statuses of a real-time iteration
+RTI_OK, RTI_QP_FAILED, RTI_EVALUATION_FAILED = "QP_Solved", "QP_Failed", "Evaluation_Failed"
+#: the status of a solve that succeeded but took longer than its wall-clock budget
 TIME_BUDGET_EXCEEDED = "Time_Budget_Exceeded"
 
 
-def nlp_solver(name: str, solver: str, nlp: dict) -> ca.Function:
-    """The casadi ``nlpsol`` of ``solver`` ("ipopt" or "sqp") for the NLP ``{"x", "p", "f", "g"}``."""
-    if solver == "ipopt":
-        return ca.nlpsol(name, "ipopt", nlp, _IPOPT)
-    if solver == "sqp":
-        return ca.nlpsol(name, "sqpmethod", nlp, SQP_OPTIONS)
-    raise ValueError(f"unknown MPC solver {solver!r}; expected one of {', '.join(SOLVERS)}")
+class RealTimeIteration:
+    """One SQP iteration of the NLP ``min f(w, p) s.t. lbx <= w <= ubx, lbg <= g(w, p) <= ubg`` with a full step.
+
+    From the iterate w and the multipliers (lam_x, lam_g), with H = convexify(hess_w (f + lam_g' g)):
+
+        min_dw  1/2 dw' H dw + grad f' dw   s.t.  lbx - w <= dw <= ubx - w,  lbg - g <= J_g dw <= ubg - g
+
+    and the new iterate w + dw with the QP's multipliers.  Two casadi functions, which ``mpc_codegen`` emits as C:
+    ``linearise(w, p, lam_g) -> (H, grad f, J_g, lbx - w, ubx - w, lbg - g, ubg - g)`` and the conic ``qp``.
+    The QP starts cold: DAQP takes no initial guess, so the only memory between samples is (w, lam_x, lam_g).
+    """
+
+    def __init__(self, nlp: dict, lbx, ubx, lbg, ubg):
+        w, p, f, g = nlp["x"], nlp["p"], nlp["f"], nlp["g"]
+        lam = ca.SX.sym("lam_g", g.numel())
+        hessian = ca.triu(ca.hessian(f + ca.dot(lam, g), w)[0])
+        derivatives = ca.Function("derivatives", [w, p, lam], [hessian, ca.gradient(f, w), g, ca.jacobian(g, w)])
+        W, P, L = ca.MX.sym("w", w.numel()), ca.MX.sym("p", p.numel()), ca.MX.sym("lam_g", g.numel())
+        H, grad, gw, J = derivatives(W, P, L)
+        H = ca.triu2symm(ca.convexify(H, CONVEXIFY))
+        self.linearise = ca.Function(
+            "linearise", [W, P, L],
+            [H, grad, J, ca.DM(lbx) - W, ca.DM(ubx) - W, ca.DM(lbg) - gw, ca.DM(ubg) - gw],
+            ["w", "p", "lam_g"], ["h", "g", "a", "lbx", "ubx", "lba", "uba"])
+        self.qp = ca.conic("qp", QP_SOLVER, {"h": H.sparsity(), "a": J.sparsity()}, {"error_on_fail": False})
+
+    def step(self, w, p, lam_x, lam_g):
+        """(w + dw, lam_x, lam_g, status): the new iterate and the QP's multipliers, or the inputs unchanged
+        with the status of a failure (``RTI_QP_FAILED``, ``RTI_EVALUATION_FAILED``)."""
+        try:
+            qp = self.linearise(w=w, p=p, lam_g=lam_g)
+        except RuntimeError:  # an evaluation error, e.g. the eigenvalue iteration did not converge
+            return w, lam_x, lam_g, RTI_EVALUATION_FAILED
+        sol = self.qp(**qp, lam_x0=lam_x, lam_a0=lam_g)
+        if not self.qp.stats()["success"]:
+            return w, lam_x, lam_g, RTI_QP_FAILED
+        new = (w + np.asarray(sol["x"]).ravel(), np.asarray(sol["lam_x"]).ravel(), np.asarray(sol["lam_a"]).ravel())
+        if not all(np.all(np.isfinite(v)) for v in new):
+            return w, lam_x, lam_g, RTI_EVALUATION_FAILED
+        return (*new, RTI_OK)
 
 
 def _solver_settings(design_mpc: dict, solver: str | None) -> tuple[str, float]:
     """(solver, wall-clock budget in s, 0 = none) of a design's ``mpc`` record; ``solver`` overrides it.  A design
     document written before these fields existed used IPOPT with no budget."""
     name = solver or design_mpc.get("solver", "ipopt")
+    if name not in SOLVERS:
+        raise ValueError(f"unknown MPC solver {name!r}; expected one of {', '.join(SOLVERS)}")
     budget = float(design_mpc.get("time_budget", 0.0)) * float(design_mpc["application_time"])
     return name, budget
 
@@ -110,16 +137,14 @@ class _MPCBase:
 
     def _build_solver(self, w, p, f, g, lbx, ubx, lbg, ubg, extra):
         self.nlp = {"x": w, "p": p, "f": f, "g": g}
-        self._solver = nlp_solver("mpc", self.solver, self.nlp)
-        self._trajectory = ca.Function("traj", [w, p], extra)
         self._lbx, self._ubx = np.asarray(lbx, float), np.asarray(ubx, float)
         self._lbg, self._ubg = np.asarray(lbg, float), np.asarray(ubg, float)
+        if self.solver == "rti":
+            self.rti = RealTimeIteration(self.nlp, self._lbx, self._ubx, self._lbg, self._ubg)
+        else:
+            self._ipopt = ca.nlpsol("mpc", "ipopt", self.nlp, _IPOPT)
+        self._trajectory = ca.Function("traj", [w, p], extra)
         self.reset()
-
-    @property
-    def solver_function(self) -> ca.Function:
-        """The casadi ``nlpsol`` (inputs x0, p, lbx, ubx, lbg, ubg, lam_x0, lam_g0)."""
-        return self._solver
 
     @property
     def bounds(self) -> dict:
@@ -141,30 +166,30 @@ class _MPCBase:
         self._lam_x = np.array(state["lam_x"], float)
         self._lam_g = np.array(state["lam_g"], float)
 
-    def _converged(self) -> tuple[str, bool]:
-        """(status, whether it counts as converged) of the last solve, by the solver's own report."""
-        status = self._solver.stats()["return_status"]
-        return status, (status in _IPOPT_OK) if self.solver == "ipopt" else (status == SQP_OK)
+    def _solve_ipopt(self, p):
+        sol = self._ipopt(x0=self._x0, p=p, lbx=self._lbx, ubx=self._ubx, lbg=self._lbg, ubg=self._ubg,
+                          lam_x0=self._lam_x, lam_g0=self._lam_g)
+        status = self._ipopt.stats()["return_status"]
+        w, lam_x, lam_g = (np.asarray(sol[k]).ravel() for k in ("x", "lam_x", "lam_g"))
+        finite = all(np.all(np.isfinite(v)) for v in (w, lam_x, lam_g))
+        return w, lam_x, lam_g, status, status in _IPOPT_OK and finite
 
-    def _run(self, p, lbg=None, ubg=None):
+    def _run(self, p):
+        """One solve from the warm start: (w, status, success, wall time); w is finite."""
         t0 = time.perf_counter()
-        sol = self._solver(x0=self._x0, p=p, lbx=self._lbx, ubx=self._ubx,
-                           lbg=self._lbg if lbg is None else lbg, ubg=self._ubg if ubg is None else ubg,
-                           lam_x0=self._lam_x, lam_g0=self._lam_g)
+        if self.solver == "rti":
+            w, lam_x, lam_g, status = self.rti.step(self._x0, p, self._lam_x, self._lam_g)
+            success = status == RTI_OK
+        else:
+            w, lam_x, lam_g, status, success = self._solve_ipopt(p)
         elapsed = time.perf_counter() - t0
-        status, converged = self._converged()
-        w = np.asarray(sol["x"]).ravel()
-        lam_x, lam_g = np.asarray(sol["lam_x"]).ravel(), np.asarray(sol["lam_g"]).ravel()
-        finite = bool(np.all(np.isfinite(w)) and np.all(np.isfinite(lam_x)) and np.all(np.isfinite(lam_g)))
-        if converged and self.time_budget_s > 0.0 and elapsed > self.time_budget_s:
-            status, converged = TIME_BUDGET_EXCEEDED, False
-        success = converged and finite
+        if success and self.time_budget_s > 0.0 and elapsed > self.time_budget_s:
+            status, success = TIME_BUDGET_EXCEEDED, False
         if success:
             self._x0, self._lam_x, self._lam_g = w, lam_x, lam_g
         else:
             self.reset()
-            if not finite:
-                w = np.where(np.isfinite(w), w, 0.0)
+            w = np.where(np.isfinite(w), w, 0.0)
         return w, status, success, elapsed
 
 

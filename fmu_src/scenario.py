@@ -31,7 +31,7 @@ MAX_SAMPLES = 10_000_000
 MAX_MAGNITUDE = 1e9
 """Largest magnitude of any real-valued field, so that products of a few fields stay far inside the float range."""
 
-DEFAULT_MPC_SOLVER = "ipopt"
+DEFAULT_MPC_SOLVER = "rti"
 """``mpc.solver`` when the scenario does not name one."""
 
 MAX_TIME_BUDGET = 1.0

@@ -37,7 +37,8 @@ def compiler() -> list[str]:
 def compile_shared(sources: Iterable[str | os.PathLike], output: str | os.PathLike,
                    include_dirs: Iterable[str | os.PathLike] = (),
                    defines: Mapping[str, str | int | None] | None = None,
-                   quick: Iterable[str | os.PathLike] = ()) -> Path:
+                   quick: Iterable[str | os.PathLike] = (),
+                   link: Iterable[str | os.PathLike] = ()) -> Path:
     """Compile ``sources`` into the shared library ``output``.
 
     Parameters
@@ -52,6 +53,8 @@ def compile_shared(sources: Iterable[str | os.PathLike], output: str | os.PathLi
         Preprocessor macros: ``{"NAME": value}`` gives ``-DNAME=value``, ``{"NAME": None}`` gives ``-DNAME``.
     quick : iterable of paths
         Those of ``sources`` to compile with ``QUICK_FLAGS`` (-O1), into objects linked with the others.
+    link : iterable of paths
+        Objects or static libraries linked in after the sources (e.g. a QP solver's ``.a``).
 
     Returns
     -------
@@ -82,7 +85,7 @@ def compile_shared(sources: Iterable[str | os.PathLike], output: str | os.PathLi
         _run([*compiler(), *QUICK_FLAGS, *options, "-c", src, "-o", str(obj)])
         objects.append(str(obj))
     try:
-        _run([*compiler(), *FLAGS, *options, *srcs, *objects, "-o", str(out), "-lm"])
+        _run([*compiler(), *FLAGS, *options, *srcs, *objects, *map(str, link), "-o", str(out), "-lm"])
     finally:
         for obj in objects:
             Path(obj).unlink(missing_ok=True)

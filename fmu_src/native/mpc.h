@@ -1,7 +1,8 @@
-/* The MPC of the native controller: the casadi-generated sqpmethod + qrqp solver of fmu_src.mpc, one NLP per
+/* The MPC of the native controller: the real-time iteration of fmu_src.mpc (one SQP iteration per sample, the
+ * convexified exact Hessian, the QP solved by DAQP) on casadi-generated functions, one NLP per
  * variant (index = position in fmu_src.design_document.VARIANTS: 0 paper, 1 paper-published, 2 corrected).
  *
- * The NLPs are written at build time by fmu_src.native.mpc_codegen.write_mpc_sources into the build folder
+ * The functions are written at build time by fmu_src.native.mpc_codegen.write_mpc_sources into the build folder
  * (mpc_generated.h and the casadi C files); this header and mpc_wrapper.c are the fixed part.
  *
  * Parameter vector p, as the Python classes build it:
@@ -20,10 +21,9 @@ extern "C" {
 
 /* return codes of unicycle_mpc_solve */
 #define UNICYCLE_MPC_OK 0
-#define UNICYCLE_MPC_FAILED 1        /* the solver did not converge (or an error / non-finite result) */
-#define UNICYCLE_MPC_ITERATION_CAP 2 /* the iteration cap was reached */
-#define UNICYCLE_MPC_TIME_BUDGET 3   /* converged, but slower than the design's wall-clock budget (mpc.time_budget) */
-#define UNICYCLE_MPC_NO_MPC 4        /* the variant has no MPC (e.g. empty E_f), or m, p, w or lam is NULL */
+#define UNICYCLE_MPC_FAILED 1      /* no optimal QP, an evaluation error (linearise) or a non-finite result */
+#define UNICYCLE_MPC_TIME_BUDGET 2 /* done, but slower than the design's wall-clock budget (mpc.time_budget) */
+#define UNICYCLE_MPC_NO_MPC 3      /* the variant has no MPC (e.g. empty E_f), or m, p, w or lam is NULL */
 
 typedef struct UnicycleMPC UnicycleMPC;
 
@@ -32,7 +32,7 @@ int unicycle_mpc_dims(int variant, int *n_w, int *n_p, int *n_g);
 
 /* work memory for one solver instance (malloc); NULL when the variant has no MPC, memory is short or
  * UNICYCLE_MPC_MAX_INSTANCES instances of the variant exist.  Creating and freeing instances is not
- * thread-safe (casadi's memory pool is a static counter); solves of distinct instances may run in parallel. */
+ * thread-safe (casadi's memory pools are static counters); solves of distinct instances may run in parallel. */
 UnicycleMPC *unicycle_mpc_new(int variant);
 
 void unicycle_mpc_free(UnicycleMPC *m);
@@ -41,10 +41,10 @@ void unicycle_mpc_free(UnicycleMPC *m);
  * (arrays of n_w, n_w, n_g doubles; nothing is written for a variant without MPC) */
 void unicycle_mpc_reset_warm_start(int variant, double *w, double *lam_x, double *lam_g);
 
-/* one solve at parameter p, warm-started from (w, lam_x, lam_g); on success (return 0) they hold the solution,
- * on failure (return > 0: UNICYCLE_MPC_FAILED, _ITERATION_CAP, _TIME_BUDGET, _NO_MPC) they are unchanged (the
- * Python law then resets its warm start).  Same success rule as the Python sqp path (fmu_src.mpc): converged
- * before the iteration cap, every number of w, lam_x, lam_g finite, and within the time budget if there is one. */
+/* one real-time iteration at parameter p from (w, lam_x, lam_g); on success (return 0) they hold the new iterate
+ * and the QP's multipliers, on failure (return > 0: UNICYCLE_MPC_FAILED, _TIME_BUDGET, _NO_MPC) they are unchanged
+ * (the law then resets its warm start).  Same success rule as the Python rti path (fmu_src.mpc): an optimal QP,
+ * every number of w, lam_x, lam_g finite, and within the time budget if there is one. */
 int unicycle_mpc_solve(UnicycleMPC *m, const double *p, double *w, double *lam_x, double *lam_g);
 
 /* wall-clock time of the last unicycle_mpc_solve of m, in s (0 before the first, or for m NULL) */

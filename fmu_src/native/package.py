@@ -32,6 +32,7 @@ from fmu_src.fmi.slave import BaseSlave, Var
 from fmu_src.outputs import Staged, Stop
 from fmu_src.scenario import Scenario, ScenarioError
 
+from . import mpc_codegen
 from .compiler import FLAGS, compile_shared
 
 NATIVE_DIR = Path(__file__).resolve().parent
@@ -180,10 +181,9 @@ def _check_scenario(scenario: Scenario) -> None:
 def _controller_sources(designs: dict, folder: Path) -> list[Path]:
     """The generated design header and MPC in ``folder`` and the controller's C sources besides its own file."""
     from .design_header import write_design_header
-    from .mpc_codegen import write_mpc_sources
 
     write_design_header(designs, folder)
-    return [NATIVE_DIR / "law.c", *write_mpc_sources(designs, folder)]
+    return [NATIVE_DIR / "law.c", *mpc_codegen.write_mpc_sources(designs, folder)]
 
 
 def build_model(name: str, starts: dict, designs: dict, work: Path, out_dir: Path,
@@ -195,17 +195,20 @@ def build_model(name: str, starts: dict, designs: dict, work: Path, out_dir: Pat
     (folder / "model_variables.h").write_text(variables_header(name, cls.VARIABLES, starts))
     sources = [NATIVE_DIR / "fmi2_layer.c", NATIVE_DIR / MODELS[name]]
     quick = []  # the casadi-generated MPC, compiled at -O1 (see compiler.compile_shared)
+    include_dirs, link = (folder, NATIVE_DIR, fmi_headers()), ()
     if name == "UnicycleController":
         mpc_sources = _controller_sources(designs, folder)
         sources += mpc_sources
         quick = mpc_sources[1:2]
+        daqp_include, daqp_library = mpc_codegen.daqp_paths()
+        include_dirs, link = (*include_dirs, daqp_include), (daqp_library,)
     render = dict(starts=starts, description=cls.description, generation_tool=GENERATION_TOOL)
     skeleton = description_source(name, cls.VARIABLES)
     xml0 = model_description.render(skeleton, cls.VARIABLES, guid="", **render)
     headers = sorted(NATIVE_DIR.glob("*.h")) + sorted(folder.glob("*.h"))
     guid = _guid(name, xml0, sources + headers)
-    library = compile_shared(sources, folder / f"{name}.so", include_dirs=(folder, NATIVE_DIR, fmi_headers()),
-                             defines={"FMI2L_GUID": f'"{guid}"'}, quick=quick)
+    library = compile_shared(sources, folder / f"{name}.so", include_dirs=include_dirs,
+                             defines={"FMI2L_GUID": f'"{guid}"'}, quick=quick, link=link)
     files = {"modelDescription.xml": model_description.render(skeleton, cls.VARIABLES, guid=guid, **render),
              f"binaries/linux64/{name}.so": library.read_bytes(),
              **{f"resources/{k}": v for k, v in resources.items()}}
