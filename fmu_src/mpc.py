@@ -71,12 +71,13 @@ class RealTimeIteration:
 
         min_dw  1/2 dw' H dw + grad f' dw   s.t.  lbx - w <= dw <= ubx - w,  lbg - g <= J_g dw <= ubg - g
 
-    and the new iterate w + dw with the QP's multipliers.  Two casadi functions, which ``mpc_codegen`` emits as C:
-    ``linearise(w, p, lam_g) -> (H, grad f, J_g, lbx - w, ubx - w, lbg - g, ubg - g)`` and the conic ``qp``.
+    and the new iterate w + dw with the QP's multipliers.  Two casadi functions, which ``mpc_codegen`` emits as C
+    (each named after ``name``): ``linearise(w, p, lam_g) -> (H, grad f, J_g, lbx - w, ubx - w, lbg - g, ubg - g)``
+    and the conic ``qp``; built from the same NLP they are the same functions whatever the name.
     The QP starts cold: DAQP takes no initial guess, so the only memory between samples is (w, lam_x, lam_g).
     """
 
-    def __init__(self, nlp: dict, lbx, ubx, lbg, ubg):
+    def __init__(self, nlp: dict, lbx, ubx, lbg, ubg, name: str = "mpc"):
         w, p, f, g = nlp["x"], nlp["p"], nlp["f"], nlp["g"]
         lam = ca.SX.sym("lam_g", g.numel())
         hessian = ca.triu(ca.hessian(f + ca.dot(lam, g), w)[0])
@@ -85,10 +86,10 @@ class RealTimeIteration:
         H, grad, gw, J = derivatives(W, P, L)
         H = ca.triu2symm(ca.convexify(H, CONVEXIFY))
         self.linearise = ca.Function(
-            "linearise", [W, P, L],
+            f"{name}_linearise", [W, P, L],
             [H, grad, J, ca.DM(lbx) - W, ca.DM(ubx) - W, ca.DM(lbg) - gw, ca.DM(ubg) - gw],
             ["w", "p", "lam_g"], ["h", "g", "a", "lbx", "ubx", "lba", "uba"])
-        self.qp = ca.conic("qp", QP_SOLVER, {"h": H.sparsity(), "a": J.sparsity()}, {"error_on_fail": False})
+        self.qp = ca.conic(f"{name}_qp", QP_SOLVER, {"h": H.sparsity(), "a": J.sparsity()}, {"error_on_fail": False})
 
     def step(self, w, p, lam_x, lam_g):
         """(w + dw, lam_x, lam_g, status): the new iterate and the QP's multipliers, or the inputs unchanged

@@ -107,13 +107,13 @@ def product_fmu_dir(tmp_path_factory, scenario) -> Path:
 
 @pytest.fixture(scope="session")
 def native_fmu_dir(tmp_path_factory) -> Path:
-    """The three native FMUs (``fmu_src.native.package.build_native``) built once for the paper scenario with the
-    sqp MPC (the solver the native MPC runs), variant corrected (treat as read-only)."""
+    """The three native FMUs (``fmu_src.native.package.build_native``) built once for the paper scenario (its MPC
+    solver is the default rti, the one the native MPC runs), variant corrected (treat as read-only)."""
     from fmu_src.native.package import build_native
     from fmu_src.scenario import Scenario
 
-    sqp = Scenario.preset("paper").replace(mpc={"solver": "sqp"})
-    return built_once(tmp_path_factory, "native_fmus", lambda folder: build_native(sqp, "corrected", folder))
+    paper = Scenario.preset("paper")
+    return built_once(tmp_path_factory, "native_fmus", lambda folder: build_native(paper, "corrected", folder))
 
 
 @pytest.fixture(scope="session")

@@ -1,5 +1,9 @@
-"""Tests of fmu_src/mpc.py: the sliding MPC of the corrected variant, Problem 1 (IntervalMPC), and the law's fallback
-to the state feedback when a solve fails."""
+"""Tests of fmu_src/mpc.py: the sliding MPC of the corrected variant, Problem 1 (IntervalMPC), the real-time
+iteration against independent oracles (the QP's KKT conditions checked with numpy, IPOPT on the same NLP), and the
+law's fallback to the state feedback when a solve fails.
+
+The tests of the NLP's solution (its constraints, its plan) solve it to convergence with IPOPT; the real-time
+iteration takes one step per sample and reaches that solution only over several samples."""
 
 from __future__ import annotations
 
@@ -19,8 +23,8 @@ def ref0(scenario):
     return (r.x, r.y, r.theta, r.v, r.omega)
 
 
-def _sliding(d) -> SlidingMPC:
-    return SlidingMPC(d.mpc, d.lmi["P"], d.limits)
+def _sliding(d, solver: str = "ipopt") -> SlidingMPC:
+    return SlidingMPC(d.mpc, d.lmi["P"], d.limits, solver=solver)
 
 
 def _check_hard_constraints(res: MPCResult, d, ref):
@@ -66,14 +70,14 @@ def test_sliding_mpc_warm_start_is_reused(designs, ref0):
     d = designs["corrected"]
     mpc = _sliding(d)
     first = mpc.solve(d.e0, ref0)
-    cold_iterations = mpc._solver.stats()["iter_count"]
+    cold_iterations = mpc._ipopt.stats()["iter_count"]
     memory = mpc.warm_start()
     assert first.success
     # the memory holds the solution just found (controls first, column-major)
     np.testing.assert_allclose(np.array(memory["x0"][:2 * mpc.N]).reshape(mpc.N, 2), first.controls, atol=1e-12)
     second = mpc.solve(d.e0, ref0)
     assert second.success, second.status
-    assert mpc._solver.stats()["iter_count"] < cold_iterations
+    assert mpc._ipopt.stats()["iter_count"] < cold_iterations
     np.testing.assert_allclose(second.controls, first.controls, atol=1e-4)  # IPOPT tol 1e-6 on the scaled KKT
     # set_warm_start restores the memory exactly; reset forgets it
     other = _sliding(d)
@@ -83,9 +87,10 @@ def test_sliding_mpc_warm_start_is_reused(designs, ref0):
     assert not np.any(other.warm_start()["lam_g"])
 
 
-def test_sliding_mpc_from_a_far_error_returns_finite(designs, ref0):
+@pytest.mark.parametrize("solver", ["rti", "ipopt"])
+def test_sliding_mpc_from_a_far_error_returns_finite(designs, ref0, solver):
     d = designs["corrected"]
-    mpc = _sliding(d)
+    mpc = _sliding(d, solver)
     for e in ([3.0, 5.0, -5.0], [1e6, -1e6, 1e6]):
         res = mpc.solve(e, ref0)
         assert isinstance(res.success, bool)
@@ -97,10 +102,11 @@ def test_sliding_mpc_from_a_far_error_returns_finite(designs, ref0):
     assert mpc.solve(d.e0, ref0).success
 
 
+@pytest.mark.parametrize("solver", ["rti", "ipopt"])
 @pytest.mark.parametrize("scale", [1.0, 10.0, 1e3])
-def test_interval_mpc_published_returns_without_nan(designs, scale):
+def test_interval_mpc_published_returns_without_nan(designs, scale, solver):
     d = designs["paper-published"]
-    mpc = IntervalMPC(d.mpc, d.predictor, d.lmi["P"], d.switching["threshold"])
+    mpc = IntervalMPC(d.mpc, d.predictor, d.lmi["P"], d.switching["threshold"], solver=solver)
     z0 = np.array(d.z0["lower"] + d.z0["upper"]) * scale
     res = mpc.solve(z0)
     assert isinstance(res.success, bool) and isinstance(res.status, str) and res.status
@@ -194,7 +200,7 @@ def test_one_failure_among_successes(designs, scenario, monkeypatch):
     assert diag.mpc_status == MPC_STATUS_CODES["solved"]
 
 
-# ----------------------------------------------------------------------------------------------- the sqp solver
+# ----------------------------------------------------------------------------------------------- the real-time iteration
 def _with_mpc(d, **changes):
     from fmu_src.design_document import Design
 
@@ -203,29 +209,91 @@ def _with_mpc(d, **changes):
     return Design.from_dict(doc)
 
 
-def test_sqp_solves_the_sliding_mpc_like_ipopt(designs, ref0):
-    """Both solvers solve the same NLP: the same plan to the solvers' tolerances, and sqp's warm start holds its
-    solution and multipliers."""
+def _p(e, ref):
+    return np.array([*e, *ref], float)
+
+
+def test_rti_step_satisfies_the_kkt_conditions_of_its_qp(designs, ref0):
+    """The step dw of one real-time iteration solves the QP that ``linearise`` describes, checked with numpy alone:
+    H positive definite (the convexification), dw within its bounds, J dw within its bounds, stationarity
+    H dw + g + J' lam_a + lam_x = 0, and each multiplier of the right sign and zero where its bound is inactive
+    (casadi's convention: lam < 0 at a lower bound, > 0 at an upper one).  Along a sequence of warm-started steps."""
     d = designs["corrected"]
-    ip = SlidingMPC(d.mpc, d.lmi["P"], d.limits, solver="ipopt").solve(d.e0, ref0)
-    mpc = SlidingMPC(d.mpc, d.lmi["P"], d.limits, solver="sqp")
-    sq = mpc.solve(d.e0, ref0)
-    assert ip.success and sq.success and sq.status == "Solve_Succeeded"
-    _check_hard_constraints(sq, d, ref0)
-    np.testing.assert_allclose(sq.controls, ip.controls, atol=2e-3)
-    assert np.array(mpc.warm_start()["x0"][:2 * mpc.N]).reshape(mpc.N, 2).tolist() == sq.controls.tolist()
-    assert any(mpc.warm_start()["lam_g"])
-    again = mpc.solve(d.e0, ref0)  # warm-started from its own solution: converges at once
-    assert again.success and mpc._solver.stats()["iter_count"] <= 1
+    mpc = _sliding(d, "rti")
+    rti = mpc.rti
+    e = np.array(d.e0, float)
+    for k in range(6):
+        w0, lx0, lg0 = (np.array(v, float) for v in mpc.warm_start().values())
+        qp = {k_: np.array(v) for k_, v in rti.linearise(w=w0, p=_p(e, ref0), lam_g=lg0).items()}
+        res = mpc.solve(e, ref0)
+        assert res.success, res.status
+        w1, lx, lg = (np.array(v, float) for v in mpc.warm_start().values())
+        dw = w1 - w0
+        H, g, J = qp["h"], qp["g"].ravel(), qp["a"]
+        assert np.allclose(H, H.T, rtol=0, atol=0) and np.linalg.eigvalsh(H).min() > 0.0
+        tol = 1e-7 * (1.0 + np.abs(g).max())
+        # DAQP's primal tolerance is 1e-6 in its own scaled variables: up to 6e-6 is seen on rows of norm 1.4
+        row = 1e-5 * (1.0 + np.linalg.norm(J, axis=1))
+        for x, lo, hi, lam, eps in ((dw, qp["lbx"].ravel(), qp["ubx"].ravel(), lx, 1e-6),
+                                    (J @ dw, qp["lba"].ravel(), qp["uba"].ravel(), lg, row)):
+            assert np.all(x >= lo - eps) and np.all(x <= hi + eps)
+            assert np.all(lam[x > lo + 10 * eps] >= -tol) and np.all(lam[x < hi - 10 * eps] <= tol)
+        np.testing.assert_allclose(H @ dw + g + J.T @ lg + lx, 0.0, atol=tol)
+        e = res.states[1]  # the next sample starts from the predicted error
 
 
-def test_sqp_iteration_cap_and_short_step_are_failures(designs, scenario):
-    """Problem 1 of the published design over the first 0.5 s of the paper run: sqp stops at its iteration cap or on
-    a short step without converging; both are failures that reset the warm start and give finite, zero controls,
+def test_rti_iterations_converge_to_the_ipopt_solution(designs, ref0):
+    """Repeated at one parameter, real-time iterations are SQP iterations with full steps: they reach the NLP's
+    solution as found by IPOPT (an independent solver, interior point), to IPOPT's tolerance."""
+    d = designs["corrected"]
+    rti = _sliding(d, "rti")
+    for _ in range(30):
+        res = rti.solve(d.e0, ref0)
+        assert res.success, res.status
+    ip = _sliding(d, "ipopt").solve(d.e0, ref0)
+    assert ip.success
+    np.testing.assert_allclose(res.controls, ip.controls, atol=1e-4)
+    assert res.slack == pytest.approx(ip.slack, rel=1e-4)  # the terminal set is out of reach from e0: both relax it
+
+
+def test_rti_failures_reset_the_warm_start(designs, monkeypatch, ref0):
+    """A QP that DAQP does not solve, or a linearisation that raises, is a failure: zero controls, finite arrays,
+    the warm start forgotten."""
+    from fmu_src.mpc import RTI_EVALUATION_FAILED, RTI_QP_FAILED
+
+    d = designs["corrected"]
+    mpc = _sliding(d, "rti")
+    assert mpc.solve(d.e0, ref0).success and any(mpc.warm_start()["lam_g"])
+
+    class Unsolved:
+        def __call__(self, **qp):
+            return {"x": np.full(qp["g"].shape, np.nan), "lam_x": qp["lam_x0"], "lam_a": qp["lam_a0"]}
+
+        def stats(self):
+            return {"success": False}
+
+    monkeypatch.setattr(mpc.rti, "qp", Unsolved())
+    res = mpc.solve(d.e0, ref0)
+    assert (res.status, res.success, res.u0) == (RTI_QP_FAILED, False, (0.0, 0.0))
+    assert not any(mpc.warm_start()["lam_g"]) and np.all(np.isfinite(res.controls))
+
+    def raising(**_):
+        raise RuntimeError("eigenvalue iteration did not converge")
+
+    monkeypatch.setattr(mpc.rti, "linearise", raising)
+    res = mpc.solve(d.e0, ref0)
+    assert (res.status, res.success, res.u0) == (RTI_EVALUATION_FAILED, False, (0.0, 0.0))
+
+
+def test_rti_on_problem_1_fails_where_its_hard_constraints_are_infeasible(designs, scenario):
+    """Problem 1 of the published design keeps the paper's hard constraints (z in E x E, the terminal V_z <=
+    epsilon / beta): from the predictor of the paper run they are infeasible, IPOPT fails on every instant of the
+    first 0.5 s (as the full run shows), and so does every real-time iteration; each failure resets the warm start
     and the law falls back to the state feedback."""
-    from fmu_src.mpc import SQP_ITERATION_CAP, SQP_MAX_ITER
-
-    law = ControlLaw(_with_mpc(designs["paper-published"], solver="sqp"))
+    law = ControlLaw(_with_mpc(designs["paper-published"], solver="rti"))
+    reference = IntervalMPC(designs["paper-published"].mpc, designs["paper-published"].predictor,
+                            designs["paper-published"].lmi["P"], designs["paper-published"].switching["threshold"],
+                            solver="ipopt")
     mpc, solve = law.mpc, law.mpc.solve
     statuses = []
 
@@ -234,9 +302,9 @@ def test_sqp_iteration_cap_and_short_step_are_failures(designs, scenario):
         statuses.append(res.status)
         assert not res.success and res.u0 == (0.0, 0.0)
         assert np.all(np.isfinite(res.controls)) and np.all(np.isfinite(res.states))
-        if res.status == SQP_ITERATION_CAP:
-            assert mpc._solver.stats()["iter_count"] == SQP_MAX_ITER
         assert not any(mpc.warm_start()["lam_g"]) and not any(mpc.warm_start()["lam_x"])
+        reference.reset()
+        assert not reference.solve(z).success
         return res
 
     mpc.solve = checked
@@ -248,10 +316,9 @@ def test_sqp_iteration_cap_and_short_step_are_failures(designs, scenario):
         assert diag.mode == FEEDBACK
         plant.step(k * dt, dt, v, w)
     assert len(statuses) == 10 and diag.mpc_failures == 10
-    assert {SQP_ITERATION_CAP, "Search_Direction_Becomes_Too_Small"} <= set(statuses)
 
 
-@pytest.mark.parametrize("solver", ["ipopt", "sqp"])
+@pytest.mark.parametrize("solver", ["ipopt", "rti"])
 def test_time_budget_turns_a_slow_solve_into_a_fallback(designs, scenario, solver):
     """A budget of 1e-6 h (50 ns) is below any solve: every MPC instant is counted as failed, with the state
     feedback instead; without a budget the same solve succeeds."""
@@ -272,25 +339,11 @@ def test_time_budget_turns_a_slow_solve_into_a_fallback(designs, scenario, solve
 
 def test_the_law_uses_the_designs_solver(designs):
     d = designs["corrected"]
-    assert ControlLaw(_with_mpc(d, solver="sqp")).mpc.solver == "sqp"
+    assert d.mpc["solver"] == "rti"  # the default of the paper scenario
+    assert ControlLaw(d).mpc.solver == "rti"
     assert ControlLaw(_with_mpc(d, solver="ipopt")).mpc.solver == "ipopt"
     with pytest.raises(ValueError, match="unknown MPC solver 'newton'"):
         ControlLaw(_with_mpc(d, solver="newton"))
-
-
-def test_sqp_closed_loop_keeps_the_constraints_on_the_paper_scenario():
-    """The 40 s paper run, corrected variant, in-process with the sqp solver: every constraint at every step, and it
-    tracks; one of the 73 solves (t = 0.65 s, the early transient) reaches the iteration cap and the state feedback
-    takes that interval (measured; the same in the co-simulations, which sample the reference alike)."""
-    from orchestrator import run
-
-    result = run("paper", variant="corrected", engine="in-process", mpc_solver="sqp")
-    s = result.summary
-    assert result.design.mpc["solver"] == "sqp"
-    assert result.satisfied
-    assert s["mpc"]["calls"] == 73 and s["mpc"]["failures"] == 1
-    assert s["tracking"]["final_error_norm"] < 1e-3
-    assert s["tracking"]["settling_time_0.01"] < 10.0
 
 
 # ----------------------------------------------------------------------------------------------- [mpc] solver, time_budget
@@ -303,12 +356,13 @@ def test_scenario_mpc_solver_and_time_budget(scenario):
     del data["mpc"]["solver"], data["mpc"]["time_budget"]
     sc = Scenario.from_dict(data)
     assert sc.mpc_solver == DEFAULT_MPC_SOLVER and sc.time_budget == 0.0
-    changed = scenario.replace(mpc={"solver": "sqp", "time_budget": 0.5})
-    assert (changed.mpc_solver, changed.time_budget) == ("sqp", 0.5)
+    changed = scenario.replace(mpc={"solver": "ipopt", "time_budget": 0.5})
+    assert (changed.mpc_solver, changed.time_budget) == ("ipopt", 0.5)
     assert Scenario.from_dict(changed.to_dict()) == changed
-    for bad, message in (({"solver": "newton"}, "mpc.solver: must be one of 'ipopt', 'sqp', got 'newton'"),
-                         ({"solver": 1}, "mpc.solver: must be one of 'ipopt', 'sqp', got 1"),
-                         ({"solver": ["sqp"]}, "mpc.solver: must be one of"),
+    for bad, message in (({"solver": "newton"}, "mpc.solver: must be one of 'rti', 'ipopt', got 'newton'"),
+                         ({"solver": "sqp"}, "mpc.solver: must be one of 'rti', 'ipopt', got 'sqp'"),
+                         ({"solver": 1}, "mpc.solver: must be one of 'rti', 'ipopt', got 1"),
+                         ({"solver": ["rti"]}, "mpc.solver: must be one of"),
                          ({"time_budget": -0.1}, r"mpc.time_budget: a fraction of h in \[0, 1\]"),
                          ({"time_budget": 1.5}, r"mpc.time_budget: a fraction of h in \[0, 1\]"),
                          ({"time_budget": "fast"}, "mpc.time_budget: expected a number"),
@@ -316,16 +370,16 @@ def test_scenario_mpc_solver_and_time_budget(scenario):
         with pytest.raises(ScenarioError, match=message):
             scenario.replace(mpc=bad)
     with pytest.raises(ScenarioError, match="mpc: unknown key"):
-        scenario.replace(mpc={"solvers": "sqp"})
+        scenario.replace(mpc={"solvers": "rti"})
 
 
 def test_design_json_records_the_solver_and_budget(scenario, tmp_path):
     from fmu_src.design import design
     from fmu_src.design_document import Design
 
-    d = design(scenario.replace(mpc={"solver": "sqp", "time_budget": 0.25}), "corrected")
+    d = design(scenario.replace(mpc={"solver": "ipopt", "time_budget": 0.25}), "corrected")
     back = Design.from_json(d.to_json(tmp_path / "d.json"))
-    assert back.mpc["solver"] == "sqp" and back.mpc["time_budget"] == 0.25
+    assert back.mpc["solver"] == "ipopt" and back.mpc["time_budget"] == 0.25
 
 
 def test_cli_mpc_solver_overrides_the_scenario(tmp_path, capsys):
@@ -334,8 +388,8 @@ def test_cli_mpc_solver_overrides_the_scenario(tmp_path, capsys):
     from orchestrator.cli import main
 
     out = tmp_path / "design.json"
-    assert main(["design", "--mpc-solver", "sqp", "--out", str(out), "--quiet"]) == 0
-    assert json.loads(out.read_text())["mpc"]["solver"] == "sqp"
+    assert main(["design", "--mpc-solver", "ipopt", "--out", str(out), "--quiet"]) == 0
+    assert json.loads(out.read_text())["mpc"]["solver"] == "ipopt"
     with pytest.raises(SystemExit) as exc:
         main(["design", "--mpc-solver", "newton", "--out", str(tmp_path / "x.json")])
     assert exc.value.code == 2

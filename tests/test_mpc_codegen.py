@@ -1,9 +1,11 @@
-"""The casadi-generated MPC (fmu_src/native/mpc_codegen.py, mpc_wrapper.c, mpc.h) against the Python sqp solver.
+"""The casadi-generated MPC (fmu_src/native/mpc_codegen.py, mpc_wrapper.c, mpc.h) against the Python real-time
+iteration (fmu_src.mpc, solver rti).
 
 The generated C is compiled once per session into a test library and called through mpc.h with ctypes.  The
-sequences of warm-started solves come from real closed-loop runs of the Python law with the sqp solver on the paper
-scenario; the C solver carries its own warm start through the sequence (reset after a failure, as the law does), so
-any difference would accumulate.
+sequences of warm-started solves come from real closed-loop runs of the Python law on the paper scenario; the C
+solver carries its own warm start through the sequence (reset after a failure, as the law does), so any difference
+would accumulate.  Both evaluate the same casadi functions with this machine's libm, so they must give the same
+doubles.
 """
 
 from __future__ import annotations
@@ -17,13 +19,13 @@ import pytest
 
 from fmu_src.design_document import VARIANTS, Design
 from fmu_src.law import ControlLaw
-from fmu_src.mpc import SQP_ITERATION_CAP, SQP_OK
+from fmu_src.mpc import RTI_OK
 from fmu_src.native.compiler import compile_shared
-from fmu_src.native.mpc_codegen import (MAX_INSTANCES, NATIVE_DIR, MPCCodegenError, _patch_exit_codes,
-                                        write_mpc_sources)
+from fmu_src.native.mpc_codegen import (MAX_INSTANCES, NATIVE_DIR, MPCCodegenError, _mend_daqp_setup_failure,
+                                        daqp_paths, write_mpc_sources)
 from plant_model import UnicyclePlant
 
-OK, FAILED, ITERATION_CAP, TIME_BUDGET, NO_MPC = 0, 1, 2, 3, 4
+OK, FAILED, TIME_BUDGET, NO_MPC = 0, 1, 2, 3
 _DOUBLES = np.ctypeslib.ndpointer(np.float64, flags="C_CONTIGUOUS")
 
 
@@ -33,10 +35,9 @@ def ref0(scenario):
     return (r.x, r.y, r.theta, r.v, r.omega)
 
 
-def _sqp(design: Design, **mpc_changes) -> Design:
-    doc = design.to_dict()
-    doc["mpc"] = {**doc["mpc"], "solver": "sqp", **mpc_changes}
-    return Design.from_dict(doc)
+def _rti(design: Design) -> Design:
+    assert design.mpc["solver"] == "rti"  # the paper scenario's default
+    return design
 
 
 def _load(path):
@@ -57,8 +58,9 @@ def mpc_lib(designs, tmp_path_factory):
     """The generated MPC of the three paper-scenario designs, compiled with compile_shared (-Wall -Wextra -Werror)."""
     folder = tmp_path_factory.mktemp("mpc_codegen")
     sources = write_mpc_sources(designs, folder)
-    return _load(compile_shared(sources, folder / "libmpc_test.so", include_dirs=(folder, NATIVE_DIR),
-                                quick=sources[:1]))
+    include, library = daqp_paths()
+    return _load(compile_shared(sources, folder / "libmpc_test.so", include_dirs=(folder, NATIVE_DIR, include),
+                                quick=sources[:1], link=[library]))
 
 
 def _dims(lib, index):
@@ -68,15 +70,15 @@ def _dims(lib, index):
 
 
 def _record(design: Design, stop_time: float, scenario):
-    """The MPC solves of the Python law (sqp) over [0, stop_time) of the paper run: per solve the parameter, the
+    """The MPC solves of the Python law (rti) over [0, stop_time) of the paper run: per solve the parameter, the
     warm start it started from, and the outcome (status, warm start after it)."""
-    law = ControlLaw(_sqp(design))
+    law = ControlLaw(_rti(design))
     solves = []
     run = law.mpc._run
 
-    def recording(p, lbg=None, ubg=None):
+    def recording(p):
         before = law.mpc.warm_start()
-        out = run(p, lbg, ubg)
+        out = run(p)
         solves.append({"p": np.array(p, float), "before": before, "status": out[1], "success": out[2],
                        "after": law.mpc.warm_start()})
         return out
@@ -94,16 +96,16 @@ def _record(design: Design, stop_time: float, scenario):
 
 @pytest.fixture(scope="session")
 def recorded(designs, scenario):
-    """corrected: the 72 solves of the MPC phase (first 3.6 s); paper-published: the first 0.5 s (10 solves, all
-    failing: the iteration cap and short steps)."""
+    """corrected: the solves of the MPC phase (first 4 s); paper-published: the first 18 s (360 solves, all failing:
+    infeasible QPs, and from about 17.9 s a predictor beyond 1e20 on which DAQP's setup fails)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         return {"corrected": _record(designs["corrected"], 4.0, scenario),
-                "paper-published": _record(designs["paper-published"], 0.5, scenario)}
+                "paper-published": _record(designs["paper-published"], 18.0, scenario)}
 
 
 def _expected_code(status: str) -> int:
-    return OK if status == SQP_OK else ITERATION_CAP if status == SQP_ITERATION_CAP else FAILED
+    return OK if status == RTI_OK else FAILED
 
 
 def _replay(lib, index, solves):
@@ -129,32 +131,32 @@ def _replay(lib, index, solves):
 
 
 @pytest.mark.parametrize("variant", ["corrected", "paper-published"])
-def test_generated_solver_equals_the_python_sqp_solver(mpc_lib, recorded, variant):
+def test_generated_solver_equals_the_python_rti(mpc_lib, recorded, variant):
     solves = recorded[variant]
     codes = []
     for s, (code, w, lx, lg) in zip(solves, _replay(mpc_lib, VARIANTS.index(variant), solves), strict=True):
         codes.append(code)
         assert code == _expected_code(s["status"]), s["status"]
         after = s["after"]
-        np.testing.assert_allclose(w, after["x0"], rtol=0, atol=1e-12)
-        np.testing.assert_allclose(lx, after["lam_x"], rtol=0, atol=1e-12)
-        np.testing.assert_allclose(lg, after["lam_g"], rtol=0, atol=1e-12)
-    if variant == "corrected":
-        assert codes == [OK] * 72
-    else:  # Problem 1 of the published design: no solve succeeds, and both kinds of failure occur
-        assert OK not in codes and {FAILED, ITERATION_CAP} <= set(codes)
+        assert w.tolist() == after["x0"] and lx.tolist() == after["lam_x"] and lg.tolist() == after["lam_g"]
+    if variant == "corrected":  # the MPC phase of the paper run: every QP solved (they are feasible by construction)
+        assert len(codes) > 50 and codes == [OK] * len(codes)
+    else:  # Problem 1 of the published design: no solve succeeds, the last ones on a predictor beyond 1e20
+        assert OK not in codes and len(codes) == 360
+        assert np.abs(solves[-1]["p"]).max() > 1e20
 
 
-def test_failure_codes_agree_on_infeasible_and_capped_solves(mpc_lib, designs, ref0):
-    """Far from the reference the corrected MPC cannot be solved; each outcome (and the solution when one is found)
-    is the Python solver's."""
-    mpc = ControlLaw(_sqp(designs["corrected"])).mpc
+def test_outcomes_agree_far_from_the_reference(mpc_lib, designs, ref0):
+    """Far from the reference (and beyond any float range of the problem's data) each outcome, and the solution when
+    one is found, is the Python solver's."""
+    mpc = ControlLaw(_rti(designs["corrected"])).mpc
     index = VARIANTS.index("corrected")
     _, (n_w, _, n_g) = _dims(mpc_lib, index)
     m = mpc_lib.unicycle_mpc_new(index)
     seen = set()
     try:
-        for e in ([3.0, 5.0, -5.0], [1e6, -1e6, 1e6], [0.0, 40.0, 40.0], [1.5, -1.2, 0.8]):
+        for e in ([3.0, 5.0, -5.0], [1e6, -1e6, 1e6], [0.0, 40.0, 40.0], [1.5, -1.2, 0.8], [1e20, -1e20, 1e20],
+                  [1e200, 1e200, -1e200]):
             mpc.reset()
             w, lx, lg = np.empty(n_w), np.empty(n_w), np.empty(n_g)
             mpc_lib.unicycle_mpc_reset_warm_start(index, w, lx, lg)
@@ -163,10 +165,11 @@ def test_failure_codes_agree_on_infeasible_and_capped_solves(mpc_lib, designs, r
             assert code == _expected_code(res.status), (e, res.status)
             seen.add(code)
             if res.success:
-                np.testing.assert_allclose(w, mpc.warm_start()["x0"], rtol=0, atol=1e-12)
+                assert w.tolist() == mpc.warm_start()["x0"]
     finally:
         mpc_lib.unicycle_mpc_free(m)
-    assert FAILED in seen or ITERATION_CAP in seen
+    # a solved QP, one DAQP does not solve (1e6) and a linearisation whose numbers overflow (1e200)
+    assert seen == {OK, FAILED}
 
 
 def test_dims_reset_and_instances(mpc_lib, designs):
@@ -176,7 +179,7 @@ def test_dims_reset_and_instances(mpc_lib, designs):
     assert not mpc_lib.unicycle_mpc_new(3) and not mpc_lib.unicycle_mpc_new(-1)
     for variant, n_p in (("paper-published", 6), ("corrected", 8)):
         index = VARIANTS.index(variant)
-        mpc = ControlLaw(_sqp(designs[variant])).mpc
+        mpc = ControlLaw(_rti(designs[variant])).mpc
         b = mpc.bounds
         assert _dims(mpc_lib, index) == (1, (b["lbx"].size, n_p, b["lbg"].size))
         w, lx, lg = np.full(b["lbx"].size, np.nan), np.full(b["lbx"].size, np.nan), np.full(b["lbg"].size, np.nan)
@@ -211,20 +214,17 @@ def test_generated_library_needs_only_libc_and_libm(mpc_lib):
     assert needed and set(needed) <= {"libc.so.6", "libm.so.6"}, needed
 
 
-def test_unrecognised_generated_code_is_refused():
-    text = ("\n  casadi_int iter_count=0, ls_iter=0;\n"
-            "\n    if (iter_count >= 0 && pr_inf < 1e-06 && du_inf < 0.0001) break;"
-            "\n    if (iter_count >= 50) break;"
-            "\n  if (d_nlp.lam_p) casadi_copy(d_nlp.lam_p, 8, d_nlp.lam_p);\n  return 0;\n}")
-    patched = _patch_exit_codes(text, 1)
-    assert "{ unicycle_exit = 0; break; }" in patched and "{ unicycle_exit = 2; break; }" in patched
-    assert patched.endswith("return unicycle_exit;\n}")
-    with pytest.raises(MPCCodegenError, match="matches 1 times, not 2"):
-        _patch_exit_codes(text, 2)
-    with pytest.raises(MPCCodegenError, match="does not use the options"):
-        _patch_exit_codes(text.replace(">= 50)", ">= 30)"), 1)
-    with pytest.raises(MPCCodegenError, match="matches 0 times"):
-        _patch_exit_codes(text.replace("break;", "goto done;"), 1)
+def test_the_daqp_setup_failure_is_mended_or_the_code_refused():
+    """The one rewrite of casadi's generated DAQP interface: a failed setup marks the QP as failed (its caller reads
+    the flag); code where the return does not appear exactly once is refused."""
+    before = ("int casadi_daqp_solve(...) {\n  flag = setup_daqp(&d->daqp,&d->work,&(d->res.setup_time));\n"
+              "  if (flag<0) return 1;\n  daqp_solve(&d->res,&d->work);\n")
+    mended = _mend_daqp_setup_failure(before)
+    assert "if (flag<0) {\n    d_qp->success = 0;\n    return 1;\n  }\n  daqp_solve" in mended
+    with pytest.raises(MPCCodegenError, match="appears 0 times, not once"):
+        _mend_daqp_setup_failure(before.replace("return 1;", "goto fail;"))
+    with pytest.raises(MPCCodegenError, match="appears 2 times"):
+        _mend_daqp_setup_failure(before + before)
 
 
 def test_unknown_variant_is_refused(designs, tmp_path):

@@ -1,19 +1,18 @@
-"""The native controller FMU (``fmu_src/native/controller.c``) against the in-process Python law with the sqp solver
-(the solver the native MPC runs as casadi-generated C), and the closed loop of the three native FMUs.
+"""The native controller FMU (``fmu_src/native/controller.c``) against the in-process Python law with the rti solver
+(the default, which the native MPC runs as casadi-generated C), and the closed loop of the three native FMUs.
 
 * Open loop: the FMU is fed the poses and references recorded in an in-process run of the Python law and must
-  give its v, omega and every diagnostic to 1e-9 (``mpc_solve_time``, a measured wall time, only where it is
-  positive): the 40 s paper run for each variant, and 20 random cases (``tests/cases.py``: start pose and
+  give its v, omega and every diagnostic, the same doubles (both evaluate the same operations in the same order
+  with this machine's libm; ``mpc_solve_time``, a measured wall time, only where it is positive): the 40 s paper
+  run for each variant, and 20 random cases (``tests/cases.py``: start pose and
   perturbations drawn per seed; 20 s each) run by the paper scenario's design, the one the native build carries
   (a design depends on the start pose only through its initial predictor box, which the law re-initialises at the
   first MPC instant; both sides use the same design, so the comparison is exact all the same).
 * Closed loop: ``run(kind="native")`` (fmpy, Gauss-Seidel) and the C loop master (``tests/host/fmi2_loop.c``,
   under ``env -i PATH=/usr/bin:/bin``) give the signals and summary figures (times to the ms step, values to
-  1e-9) of the in-process loop (``orchestrator.inprocess``: the Python law with the sqp solver and ``plant_model``).
+  1e-9) of the in-process loop (``orchestrator.inprocess``: the Python law with the rti solver and ``plant_model``).
   That loop samples the reference where a master has the reference FMU, at t_(k-1) + h, which differs from k h in
-  the last bit at some steps (436 of the first 2000); when it sampled at k h, the sqp MPC amplified the difference
-  and the 40 s paper run diverged from step 577 on (one MPC instant failed, 73 instead of 72 calls, settling to
-  0.01 at 7.019 s instead of 7.007 s).
+  the last bit at some steps (436 of the first 2000), so that both loops compute the same doubles.
 * FMU state: save at 1 s (an MPC instant), 1.025 s (inside an MPC application interval, the command held), 5 s
   (state feedback); restore; the continuation is bit-identical, also from the serialised state in a fresh instance.
 * Bad inputs in MPC and in feedback mode are fmi2Error with a message naming the input.
@@ -56,22 +55,24 @@ MEASURED = {"wall_time_s", "engine", "master", "fmu_kind", "solve_time_median_s"
 
 # ------------------------------------------------------------------ fixtures
 @pytest.fixture(scope="session")
-def sqp_scenario() -> Scenario:
-    """The paper scenario with the MPC solved by sqp, the solver of the native MPC."""
-    return Scenario.preset("paper").replace(mpc={"solver": "sqp"})
+def rti_scenario() -> Scenario:
+    """The paper scenario, whose MPC solver is the default rti, the solver of the native MPC."""
+    sc = Scenario.preset("paper")
+    assert sc.mpc_solver == "rti"  # the default, and the one solver of the native MPC
+    return sc
 
 
 @pytest.fixture(scope="session")
-def sqp_designs(sqp_scenario) -> dict:
+def rti_designs(rti_scenario) -> dict:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return {v: make_design(sqp_scenario, v) for v in ("paper", "paper-published", "corrected")}
+        return {v: make_design(rti_scenario, v) for v in ("paper", "paper-published", "corrected")}
 
 
 @pytest.fixture(scope="session")
-def native_dir(native_fmu_dir, sqp_scenario) -> Path:
-    """The three native FMUs of conftest (built once for the sqp paper scenario, variant corrected)."""
-    assert packaging("native").is_current(sqp_scenario, VARIANT, native_fmu_dir)
+def native_dir(native_fmu_dir, rti_scenario) -> Path:
+    """The three native FMUs of conftest (built once for the paper scenario, variant corrected)."""
+    assert packaging("native").is_current(rti_scenario, VARIANT, native_fmu_dir)
     return native_fmu_dir
 
 
@@ -93,15 +94,14 @@ def in_process(scenario: Scenario, design, stop_time: float) -> np.ndarray:
     return signals
 
 
-#: how long the paper run of each variant is replayed: the whole 40 s, except paper-published, whose Python sqp
-#: solves (Problem 1, every h) make 40 s cost about 25 s here; its first 10 s hold 201 of them
-PAPER_STOP = {"corrected": 40.0, "paper": 40.0, "paper-published": 10.0}
+#: how long the paper run of each variant is replayed: the whole 40 s
+PAPER_STOP = {"corrected": 40.0, "paper": 40.0, "paper-published": 40.0}
 
 
 @pytest.fixture(scope="session")
-def paper_runs(sqp_scenario, sqp_designs) -> dict[str, np.ndarray]:
-    """The in-process paper run of each variant (sqp), ``PAPER_STOP`` long."""
-    return {v: in_process(sqp_scenario, d, PAPER_STOP[v]) for v, d in sqp_designs.items()}
+def paper_runs(rti_scenario, rti_designs) -> dict[str, np.ndarray]:
+    """The in-process paper run of each variant (rti), ``PAPER_STOP`` long."""
+    return {v: in_process(rti_scenario, d, PAPER_STOP[v]) for v, d in rti_designs.items()}
 
 
 # ------------------------------------------------------------------ the controller FMU in fmpy
@@ -164,14 +164,14 @@ def replay(native_dir: Path, workdir: Path, signals: np.ndarray, variant: str) -
 
 # ------------------------------------------------------------------ open loop: the FMU equals the law
 @pytest.mark.parametrize("variant", list(PAPER_STOP))
-def test_native_controller_equals_the_sqp_law_over_the_paper_run(native_dir, paper_runs, variant, tmp_path):
+def test_native_controller_equals_the_rti_law_over_the_paper_run(native_dir, paper_runs, variant, tmp_path):
     signals = paper_runs[variant]
     fmu = replay(native_dir, tmp_path, signals, variant)
-    assert_same_as_law(fmu, recorded(signals, OUTPUTS), 1e-9)
+    assert_same_as_law(fmu, recorded(signals, OUTPUTS), 0.0)
     calls, failures = signals["mpc_calls"][-1], signals["mpc_failures"][-1]
-    if variant == "corrected":  # the MPC in charge first, then the state feedback: both paths were compared, and
-        # the fallback of a failed solve too (t = 0.65 s: the sqp iteration cap)
-        assert signals["mode"][0] == 1 and signals["mode"][-1] == 0 and calls > 50 and failures == 1
+    if variant == "corrected":  # the MPC in charge first, then the state feedback: both paths were compared; no
+        # solve fails (every state constraint of the corrected MPC is soft, so its QP is feasible by construction)
+        assert signals["mode"][0] == 1 and signals["mode"][-1] == 0 and calls > 50 and failures == 0
     elif variant == "paper":  # E_f of (22) is empty: every MPC instant counted as infeasible
         assert calls == failures > 0 and set(signals["mpc_status"][signals["mpc_calls"] > 0]) == {3}
     else:  # the published numbers: Problem 1 attempted by the generated MPC at every instant
@@ -179,12 +179,12 @@ def test_native_controller_equals_the_sqp_law_over_the_paper_run(native_dir, pap
 
 
 @pytest.mark.parametrize("seed", SEEDS)
-def test_native_controller_equals_the_sqp_law_on_a_random_case(native_dir, sqp_scenario, sqp_designs, seed,
+def test_native_controller_equals_the_rti_law_on_a_random_case(native_dir, rti_scenario, rti_designs, seed,
                                                                tmp_path):
-    case = random_case(sqp_scenario, seed)
-    signals = in_process(case, sqp_designs[VARIANT], RANDOM_STOP)
+    case = random_case(rti_scenario, seed)
+    signals = in_process(case, rti_designs[VARIANT], RANDOM_STOP)
     fmu = replay(native_dir, tmp_path, signals, VARIANT)
-    assert_same_as_law(fmu, recorded(signals, OUTPUTS), 1e-9)
+    assert_same_as_law(fmu, recorded(signals, OUTPUTS), 0.0)
     assert signals["mpc_calls"][-1] > 0
 
 
@@ -216,8 +216,8 @@ def assert_same_figures(got: dict, want: dict) -> None:
 
 
 @pytest.fixture(scope="session")
-def python_loop(sqp_scenario, sqp_designs) -> np.ndarray:
-    return inprocess.simulate(sqp_scenario, sqp_designs[VARIANT], sqp_scenario.stop_time, DT)[0]
+def python_loop(rti_scenario, rti_designs) -> np.ndarray:
+    return inprocess.simulate(rti_scenario, rti_designs[VARIANT], rti_scenario.stop_time, DT)[0]
 
 
 def assert_same_loop(got: np.ndarray, want: np.ndarray, scenario: Scenario) -> None:
@@ -232,42 +232,42 @@ def assert_same_loop(got: np.ndarray, want: np.ndarray, scenario: Scenario) -> N
                         summarise(want, scenario, VARIANT, "in-process", 0.0, DT))
 
 
-def test_closed_loop_run_kind_native_gives_the_python_loop(native_dir, sqp_scenario, python_loop, tmp_path):
+def test_closed_loop_run_kind_native_gives_the_python_loop(native_dir, rti_scenario, python_loop, tmp_path):
     fmu_dir = shutil.copytree(native_dir, tmp_path / "fmus")  # run() may rebuild a stale folder: not the shared one
-    result = run(sqp_scenario, VARIANT, kind="native", fmu_dir=fmu_dir)
+    result = run(rti_scenario, VARIANT, kind="native", fmu_dir=fmu_dir)
     s = result.summary
     assert s["fmu_kind"] == "native" and s["engine"] == "fmpy" and s["master"] == "gauss-seidel"
     assert s["mpc"]["calls"] > 50 and s["tracking"]["tracked"] and s["constraints"]["satisfied"]
-    assert_same_loop(result.signals, python_loop, sqp_scenario)
+    assert_same_loop(result.signals, python_loop, rti_scenario)
 
 
-def test_the_native_and_the_pythonfmu_closed_loops_are_identical(native_dir, sqp_scenario, tmp_path):
+def test_the_native_and_the_pythonfmu_closed_loops_are_identical(native_dir, rti_scenario, tmp_path):
     """A host swaps one kind for the other without a difference: the 40 s Gauss-Seidel runs of the two kinds of
-    FMUs, built from the same sqp scenario, are bit-identical (the measured solve time only where positive)."""
+    FMUs, built from the same scenario, are bit-identical (the measured solve time only where positive)."""
     python_dir = tmp_path / "python-fmus"
-    packaging("python").ensure_built(sqp_scenario, VARIANT, python_dir)
-    stop = sqp_scenario.stop_time
-    native, _ = simulate(sqp_scenario, VARIANT, stop, DT, fmu_dir=shutil.copytree(native_dir, tmp_path / "native"),
+    packaging("python").ensure_built(rti_scenario, VARIANT, python_dir)
+    stop = rti_scenario.stop_time
+    native, _ = simulate(rti_scenario, VARIANT, stop, DT, fmu_dir=shutil.copytree(native_dir, tmp_path / "native"),
                          kind="native")
-    python, _ = simulate(sqp_scenario, VARIANT, stop, DT, fmu_dir=python_dir, kind="python")
+    python, _ = simulate(rti_scenario, VARIANT, stop, DT, fmu_dir=python_dir, kind="python")
     for name in python.dtype.names:
         if name != WALL:
             assert np.array_equal(native[name], python[name]), name
     assert np.array_equal(native[WALL] > 0, python[WALL] > 0) and native["mpc_calls"][-1] > 50
 
 
-def test_c_loop_master_runs_the_native_fmus_without_python(native_dirs, sqp_scenario, python_loop, tmp_path):
+def test_c_loop_master_runs_the_native_fmus_without_python(native_dirs, rti_scenario, python_loop, tmp_path):
     """The C loop master, with an empty environment (no Python on PATH, no PYTHONHOME), runs the three native FMUs
     40 s at 1 ms; its CSV is the Python loop's."""
     from c_loop import compile_loop, run_loop
 
     exe = compile_loop(tmp_path)
-    steps = round(sqp_scenario.stop_time / DT)
+    steps = round(rti_scenario.stop_time / DT)
     proc = run_loop(exe, native_dirs, steps, DT, tmp_path / "loop.csv")
     assert proc.returncode == 0, proc.stderr[-3000:]
     signals = read_csv(tmp_path / "loop.csv")
     assert signals.size == steps + 1
-    assert_same_loop(signals, python_loop, sqp_scenario)
+    assert_same_loop(signals, python_loop, rti_scenario)
 
 
 # ------------------------------------------------------------------ FMU state
@@ -340,13 +340,13 @@ def test_an_unknown_variant_is_an_error_naming_it(native_dir, tmp_path):
 
 
 # ------------------------------------------------------------------ the command line and the API
-def test_cli_run_kind_native_uses_the_native_fmus(native_dir, sqp_scenario, tmp_path):
+def test_cli_run_kind_native_uses_the_native_fmus(native_dir, rti_scenario, tmp_path):
     from conftest import scenario_toml
 
     from orchestrator.cli import main
 
-    toml = tmp_path / "paper-sqp.toml"
-    toml.write_text(scenario_toml(sqp_scenario.to_dict()))
+    toml = tmp_path / "paper-rti.toml"
+    toml.write_text(scenario_toml(rti_scenario.to_dict()))
     fmu_dir = shutil.copytree(native_dir, tmp_path / "fmus")
     assert packaging("native").is_current(Scenario.load(toml), VARIANT, fmu_dir)  # so the run builds nothing
     out = tmp_path / "res"

@@ -1,6 +1,6 @@
 """The native law (``fmu_src/native/law.c`` with the generated ``design_constants.h`` and the casadi-generated MPC of
 ``fmu_src.native.mpc_codegen``), compiled once into a test library and driven through ctypes, against the
-in-process Python law with the sqp solver (the solver the native MPC runs).
+in-process Python law with the rti solver (the default, the solver the native MPC runs).
 
 * Open loop: the native law is fed the poses and references of an in-process closed-loop run of the Python law and
   must give its v, omega and every diagnostic at every step, to the last bit (the issue asks 1e-9; the C law follows
@@ -48,26 +48,30 @@ P = ctypes.POINTER
 
 # ------------------------------------------------------------------ the test library
 @pytest.fixture(scope="module")
-def sqp_scenario() -> Scenario:
-    """The paper scenario with the MPC solved by sqp."""
-    return Scenario.preset("paper").replace(mpc={"solver": "sqp"})
+def rti_scenario() -> Scenario:
+    """The paper scenario, whose MPC solver is the default rti."""
+    sc = Scenario.preset("paper")
+    assert sc.mpc_solver == "rti"  # the default, and the one solver of the native MPC
+    return sc
 
 
 @pytest.fixture(scope="module")
-def sqp_designs(sqp_scenario) -> dict:
+def rti_designs(rti_scenario) -> dict:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return {v: make_design(sqp_scenario, v) for v in VARIANTS}
+        return {v: make_design(rti_scenario, v) for v in VARIANTS}
 
 
 @pytest.fixture(scope="module")
-def lib(sqp_designs, tmp_path_factory) -> ctypes.CDLL:
+def lib(rti_designs, tmp_path_factory) -> ctypes.CDLL:
     """law.c + design_constants.h + the generated MPC of the three designs, compiled once."""
     folder = tmp_path_factory.mktemp("native_law")
-    sources = mpc_codegen.write_mpc_sources(sqp_designs, folder)
-    write_design_header(sqp_designs, folder)
+    sources = mpc_codegen.write_mpc_sources(rti_designs, folder)
+    write_design_header(rti_designs, folder)
+    daqp_include, daqp_library = mpc_codegen.daqp_paths()
     so = compile_shared([mpc_codegen.NATIVE_DIR / "law.c", *sources], folder / "law_test.so",
-                        include_dirs=(folder, mpc_codegen.NATIVE_DIR), quick=sources[:1])
+                        include_dirs=(folder, mpc_codegen.NATIVE_DIR, daqp_include), quick=sources[:1],
+                        link=[daqp_library])
     lib = ctypes.CDLL(str(so))
     lib.unicycle_law_size.restype = lib.unicycle_law_state_size.restype = ctypes.c_size_t
     lib.unicycle_law_init.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_size_t]
@@ -151,9 +155,9 @@ def columns(signals: np.ndarray, names) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def paper_runs(sqp_scenario, sqp_designs) -> dict[str, np.ndarray]:
-    """The in-process 40 s paper run of each variant (sqp)."""
-    return {v: in_process(sqp_scenario, d, sqp_scenario.stop_time) for v, d in sqp_designs.items()}
+def paper_runs(rti_scenario, rti_designs) -> dict[str, np.ndarray]:
+    """The in-process 40 s paper run of each variant (rti)."""
+    return {v: in_process(rti_scenario, d, rti_scenario.stop_time) for v, d in rti_designs.items()}
 
 
 def assert_same(native: np.ndarray, law: np.ndarray) -> None:
@@ -170,10 +174,10 @@ def assert_same(native: np.ndarray, law: np.ndarray) -> None:
 
 # ------------------------------------------------------------------ open loop: native == Python
 @pytest.mark.parametrize("variant", VARIANTS)
-def test_native_law_equals_the_sqp_law_over_the_40_s_paper_run(make_law, paper_runs, variant):
+def test_native_law_equals_the_rti_law_over_the_40_s_paper_run(make_law, paper_runs, variant):
     """To the last bit (the 1e-9 asked is met a fortiori): law.c evaluates every expression in the Python law's order
     (fmu_src.law: plain left-to-right sums, no numpy BLAS, no math.hypot) without fused multiply-adds, with the
-    libm the Python law calls, and the generated MPC equals casadi's sqp to the bit on these solves."""
+    libm the Python law calls, and the generated MPC evaluates the casadi functions the Python rti evaluates."""
     signals = paper_runs[variant]
     native = make_law(variant).drive(columns(signals, (*POSE, *REFERENCE)))
     assert_same(native, columns(signals, OUTPUTS))
@@ -187,8 +191,8 @@ def test_native_law_equals_the_sqp_law_over_the_40_s_paper_run(make_law, paper_r
 
 
 @pytest.mark.parametrize("seed", SEEDS)
-def test_native_law_equals_the_sqp_law_on_a_random_case(make_law, sqp_scenario, sqp_designs, seed):
-    signals = in_process(random_case(sqp_scenario, seed), sqp_designs["corrected"], RANDOM_STOP)
+def test_native_law_equals_the_rti_law_on_a_random_case(make_law, rti_scenario, rti_designs, seed):
+    signals = in_process(random_case(rti_scenario, seed), rti_designs["corrected"], RANDOM_STOP)
     native = make_law("corrected").drive(columns(signals, (*POSE, *REFERENCE)))
     assert_same(native, columns(signals, OUTPUTS))
     assert signals["mpc_calls"][-1] > 0
@@ -265,9 +269,9 @@ def test_a_state_that_cannot_be_one_is_refused(make_law):
 
 
 # ------------------------------------------------------------------ design numbers, header, compiler
-def test_the_c_law_carries_the_designs_numbers(lib, sqp_designs):
+def test_the_c_law_carries_the_designs_numbers(lib, rti_designs):
     for i, v in enumerate(VARIANTS):
-        d = sqp_designs[v]
+        d = rti_designs[v]
         assert lib.unicycle_variant_index(v.encode()) == i
         for name, _, _, get in _DESIGN_NUMBERS:
             value = get(d)
@@ -277,40 +281,40 @@ def test_the_c_law_carries_the_designs_numbers(lib, sqp_designs):
         assert lib.unicycle_design_allowed_unverified(i) == 0
         assert lib.unicycle_design_failed_checks(i) == b"no record"
         assert math.isnan(lib.unicycle_design_number(i, b"no_such_number"))
-    assert sqp_designs["paper"].switching["threshold"] is None  # the flag path of the header
+    assert rti_designs["paper"].switching["threshold"] is None  # the flag path of the header
     for name in (b"Corrected", b"", b"paper "):
         assert lib.unicycle_variant_index(name) == -1
     assert math.isnan(lib.unicycle_design_number(3, b"gamma"))
 
 
-def test_an_unverified_design_is_carried_with_its_failing_checks(sqp_designs):
-    doc = sqp_designs["corrected"].to_dict()
+def test_an_unverified_design_is_carried_with_its_failing_checks(rti_designs):
+    doc = rti_designs["corrected"].to_dict()
     doc["verification"] = {"passed": False, "allowed_unverified": True,
                            "failed": [{"name": "decay_vertex_1"}, {"name": 'odd "name"\\'}]}
-    designs = {**sqp_designs, "corrected": type(sqp_designs["corrected"]).from_dict(doc)}
+    designs = {**rti_designs, "corrected": type(rti_designs["corrected"]).from_dict(doc)}
     text = header_text(designs)
     block = text[text.index("/* corrected */"):]
     assert ".verified = 0" in block and ".allowed_unverified = 1" in block
     assert '.failed_checks = "decay_vertex_1, odd \\"name\\"\\\\"' in block
 
 
-def test_the_scenario_name_cannot_end_the_header_comment(sqp_designs):
-    docs = {v: d.to_dict() for v, d in sqp_designs.items()}
+def test_the_scenario_name_cannot_end_the_header_comment(rti_designs):
+    docs = {v: d.to_dict() for v, d in rti_designs.items()}
     for doc in docs.values():
         doc["scenario"]["name"] = "x */ int injected; /* y"
-    text = header_text({v: type(sqp_designs[v]).from_dict(doc) for v, doc in docs.items()})
+    text = header_text({v: type(rti_designs[v]).from_dict(doc) for v, doc in docs.items()})
     assert "x____int_injected_____y" in text and "int injected;" not in text
 
 
-def test_the_header_needs_every_variant_under_its_name(sqp_designs):
+def test_the_header_needs_every_variant_under_its_name(rti_designs):
     with pytest.raises(DesignHeaderError, match="^no design for the variant"):
-        header_text({"corrected": sqp_designs["corrected"]})
+        header_text({"corrected": rti_designs["corrected"]})
     with pytest.raises(DesignHeaderError, match=r"^designs\['paper'\] is the design of 'corrected'"):
-        header_text({**sqp_designs, "paper": sqp_designs["corrected"]})
+        header_text({**rti_designs, "paper": rti_designs["corrected"]})
 
 
-def test_every_number_is_written_exactly(sqp_designs):
-    text = header_text(sqp_designs)
+def test_every_number_is_written_exactly(rti_designs):
+    text = header_text(rti_designs)
     literals = re.findall(r"(-?0x[0-9a-f.]+p[-+][0-9]+) /\* ([^*]+) \*/", text)
     assert len(literals) > 300
     for hex_literal, decimal in literals:

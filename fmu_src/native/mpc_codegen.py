@@ -3,11 +3,18 @@ casadi functions of the real-time iteration of each variant that has an MPC (``f
 ``linearise`` and the DAQP ``qp``) as generated C, and ``mpc_generated.h`` (sizes, bounds, time budget, entry
 points) for ``mpc_wrapper.c``, which implements ``mpc.h``.
 
-The functions are the very objects the Python law evaluates: those of the ``fmu_src.mpc`` instance that
-``fmu_src.law.ControlLaw`` builds for the design with ``mpc.solver = "rti"`` (``SlidingMPC`` for ``corrected``,
-``IntervalMPC`` for the paper variants, none when E_f of (22) is empty), each wrapped under a per-variant C name.
+The functions are those the Python law evaluates: ``RealTimeIteration`` built from the NLP of the ``fmu_src.mpc``
+instance that ``fmu_src.law.ControlLaw`` builds for the design with ``mpc.solver = "rti"`` (``SlidingMPC`` for
+``corrected``, ``IntervalMPC`` for the paper variants, none when E_f of (22) is empty), under a per-variant name
+(each then keeps its own memory pool in C, so that an instance holds its slots for its life).
 The step the wrapper takes from their results (w + dw, the QP's multipliers, its success flag) is the one
 ``RealTimeIteration.step`` takes, so the C and the Python law compute the same doubles.
+
+One defect of casadi 3.8.2's generated DAQP interface is mended (``_mend_daqp_setup_failure``): when DAQP's setup
+fails (it does on the diverging predictor of the published design, |z| ~ 1e20), the generated ``casadi_daqp_solve``
+returns before it sets the QP's success flag, which its caller then reads uninitialised, so a failed QP could pass
+as solved where casadi's own interface reports the failure.  The rewrite must match exactly once, else
+``MPCCodegenError``: a casadi whose generated code differs is refused rather than misread.
 
 The generated code compiles with ``compiler.compile_shared`` (-Wall -Wextra -Werror) once its one warning,
 -Wunused-parameter (casadi's functions take iw, w and mem whether they use them or not), is silenced by a pragma at
@@ -23,6 +30,7 @@ from pathlib import Path
 import casadi as ca
 
 from fmu_src.design_document import VARIANTS, Design
+from fmu_src.mpc import RealTimeIteration
 
 NATIVE_DIR = Path(__file__).resolve().parent
 #: the fixed part: the interface and its implementation on top of the generated tables
@@ -39,7 +47,8 @@ GENERATED_PRAGMAS = '#pragma GCC diagnostic ignored "-Wunused-parameter"'
 
 
 class MPCCodegenError(RuntimeError):
-    """The MPC cannot be generated: a design is unusable or a dependency is missing."""
+    """The MPC cannot be generated: a design is unusable, a dependency is missing or casadi's generated code is not
+    the one expected."""
 
 
 def daqp_paths() -> tuple[Path, Path]:
@@ -62,15 +71,10 @@ def rti_mpc(design: Design):
     return ControlLaw(Design.from_dict(doc)).mpc
 
 
-def c_name(index: int, function: str) -> str:
-    """The C name of ``function`` ("linearise" or "qp") of the variant ``VARIANTS[index]``."""
-    return f"unicycle_mpc_v{index}_{function}"
-
-
-def _renamed(f: ca.Function, name: str) -> ca.Function:
-    """``f`` under another name: a function that calls it (the same numbers, the callee generated once)."""
-    args = f.mx_in()
-    return ca.Function(name, args, f.call(args), f.name_in(), f.name_out())
+def c_prefix(index: int) -> str:
+    """The name of the real-time iteration of the variant ``VARIANTS[index]``: its functions are
+    ``<prefix>_linearise`` and ``<prefix>_qp`` in C."""
+    return f"unicycle_mpc_v{index}"
 
 
 def write_mpc_sources(designs: dict[str, Design], folder) -> list[Path]:
@@ -109,10 +113,12 @@ def write_mpc_sources(designs: dict[str, Design], folder) -> list[Path]:
     if mpcs:
         cg = ca.CodeGenerator(f"{CASADI_NAME}.c", {"with_header": True})
         for i, m in mpcs.items():
-            cg.add(_renamed(m.rti.linearise, c_name(i, "linearise")))
-            cg.add(_renamed(m.rti.qp, c_name(i, "qp")))
+            b = m.bounds
+            rti = RealTimeIteration(m.nlp, b["lbx"], b["ubx"], b["lbg"], b["ubg"], name=c_prefix(i))
+            cg.add(rti.linearise)
+            cg.add(rti.qp)
         cg.generate(f"{folder}/")
-        text = source.read_text()
+        text = _mend_daqp_setup_failure(source.read_text())
     else:
         text = "/* no variant has an MPC */\n"
         (folder / f"{CASADI_NAME}.h").write_text("/* no variant has an MPC */\n#define casadi_real double\n"
@@ -120,6 +126,21 @@ def write_mpc_sources(designs: dict[str, Design], folder) -> list[Path]:
     source.write_text(f"#define CASADI_MAX_NUM_THREADS {MAX_INSTANCES}\n{GENERATED_PRAGMAS}\n{text}")
     (folder / GENERATED_HEADER).write_text(_generated_header(mpcs, budgets))
     return [source, WRAPPER]
+
+
+#: casadi_daqp_solve's early return on a failed DAQP setup, and the same return with the QP marked as failed
+_DAQP_SETUP_RETURN = "\n  flag = setup_daqp(&d->daqp,&d->work,&(d->res.setup_time));\n  if (flag<0) return 1;\n"
+_DAQP_SETUP_MENDED = ("\n  flag = setup_daqp(&d->daqp,&d->work,&(d->res.setup_time));\n"
+                      "  if (flag<0) {\n    d_qp->success = 0;\n    return 1;\n  }\n")
+
+
+def _mend_daqp_setup_failure(text: str) -> str:
+    """The generated C with a failed DAQP setup reported as a failed QP (see the module's docstring)."""
+    found = text.count(_DAQP_SETUP_RETURN)
+    if found != 1:
+        raise MPCCodegenError(f"casadi {ca.__version__}'s generated DAQP interface is not the one expected: its setup "
+                              f"failure return appears {found} times, not once")
+    return text.replace(_DAQP_SETUP_RETURN, _DAQP_SETUP_MENDED)
 
 
 def _num(x: float) -> str:
@@ -181,8 +202,8 @@ def _generated_header(mpcs: dict, budgets: dict) -> str:
             lines.append(_array(f"unicycle_mpc_{key}_v{i}", b[key]).rstrip())
         n_w, n_p, n_g, nnz_h, nnz_a = sizes[i]
         entries.append(f"    {{1, {n_w}, {n_p}, {n_g}, {nnz_h}, {nnz_a}, unicycle_mpc_lbx_v{i}, unicycle_mpc_ubx_v{i}, "
-                       f"{_num(budgets[i])}, {_function_entry(c_name(i, 'linearise'))}, "
-                       f"{_function_entry(c_name(i, 'qp'))}}}, /* {VARIANTS[i]} */")
+                       f"{_num(budgets[i])}, {_function_entry(c_prefix(i) + '_linearise')}, "
+                       f"{_function_entry(c_prefix(i) + '_qp')}}}, /* {VARIANTS[i]} */")
     lines += ["", "static const UnicycleMPCVariant unicycle_mpc_variants[UNICYCLE_MPC_N_VARIANTS] = {", *entries,
               "};", "#endif /* UNICYCLE_MPC_TABLES */", "", "#endif /* UNICYCLE_MPC_GENERATED_H */", ""]
     return "\n".join(lines)

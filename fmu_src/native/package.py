@@ -43,6 +43,8 @@ GUID_NAMESPACE = uuid.UUID("0c6f6a52-2d1e-5e39-8f0b-7a4e1d3c9b25")
 GENERATION_TOOL = "fmu_src.native (C99 + FMI 2.0 co-simulation layer)"
 #: reference kinds the native reference computes (fmu_src/native/reference.c)
 REFERENCE_KINDS = ("figure_eight", "circle")
+#: the MPC solver the native controller runs (fmu_src/native/mpc_codegen.py)
+NATIVE_MPC_SOLVER = "rti"
 _INT32 = (-2 ** 31, 2 ** 31 - 1)
 _C_ENUMS = {
     "type": {"Real": "FMI2L_REAL", "Integer": "FMI2L_INTEGER", "Boolean": "FMI2L_BOOLEAN", "String": "FMI2L_STRING"},
@@ -176,6 +178,10 @@ def _check_scenario(scenario: Scenario) -> None:
     if kind not in REFERENCE_KINDS:
         raise ScenarioError(f"reference.kind {kind!r} is not available in the native FMUs (they compute "
                             f"{', '.join(REFERENCE_KINDS)}): build the python kind for it")
+    if scenario.mpc_solver != NATIVE_MPC_SOLVER:
+        raise ScenarioError(f"mpc.solver {scenario.mpc_solver!r} is not available in the native FMUs (their MPC is "
+                            f"the generated {NATIVE_MPC_SOLVER!r}): use --mpc-solver {NATIVE_MPC_SOLVER} or build the "
+                            f"python kind")
 
 
 def _controller_sources(designs: dict, folder: Path) -> list[Path]:
