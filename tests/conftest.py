@@ -18,6 +18,23 @@ TESTS = Path(__file__).resolve().parent
 FUZZ_SCALE = max(1, int(os.environ.get("UNICYCLE_FUZZ_SCALE", "1")))
 
 
+@pytest.fixture(scope="session", autouse=True)
+def object_cache(tmp_path_factory):
+    """The compiled-object cache of the native builds (``fmu_src.native.compiler.object_cache``) in the session's
+    common temporary folder, shared by the pytest-xdist workers, never the user's own cache."""
+    from fmu_src.native.compiler import CACHE_VARIABLE
+
+    base = tmp_path_factory.getbasetemp()
+    folder = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "object-cache"
+    before = os.environ.get(CACHE_VARIABLE)
+    os.environ[CACHE_VARIABLE] = str(folder)
+    yield folder
+    if before is None:
+        os.environ.pop(CACHE_VARIABLE, None)
+    else:
+        os.environ[CACHE_VARIABLE] = before
+
+
 def built_once(tmp_path_factory, name: str, build) -> Path:
     """``build(folder)`` run once per test session, also when pytest-xdist runs the tests in several worker
     processes: the first worker to ask builds under a file lock in the session's common temporary folder, the others

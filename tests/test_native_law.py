@@ -31,7 +31,7 @@ from fmu_src.design_document import VARIANTS
 from fmu_src.fmi.controller import _DESIGN_NUMBERS
 from fmu_src.law import DIAGNOSTIC_NAMES
 from fmu_src.native import mpc_codegen
-from fmu_src.native.compiler import CompileError, compile_shared
+from fmu_src.native.compiler import CACHE_VARIABLE, CompileError, compile_shared
 from fmu_src.native.design_header import DesignHeaderError, header_text, write_design_header
 from fmu_src.scenario import Scenario
 from orchestrator import inprocess
@@ -335,3 +335,35 @@ def test_compile_shared_fails_on_a_warning_and_honours_cc(tmp_path, monkeypatch)
     monkeypatch.setenv("CC", str(tmp_path / "no-such-compiler"))
     with pytest.raises(CompileError, match="^cannot run the C compiler"):
         compile_shared([needs_cc], tmp_path / "cc2.so")
+
+
+def test_quick_objects_are_cached_by_what_determines_them(tmp_path, monkeypatch):
+    """A quick source is compiled once into the cache; the same text, flags and compiler link the cached object
+    again (not recompiled: its mtime stays); a change in a header it includes is a new object."""
+    monkeypatch.setenv(CACHE_VARIABLE, str(tmp_path / "cache"))
+    (tmp_path / "value.h").write_text("#define VALUE 1\n")
+    src = tmp_path / "q.c"
+    src.write_text('#include "value.h"\nint q(void) { return VALUE; }\n')
+
+    def build(name: str) -> int:
+        lib = ctypes.CDLL(str(compile_shared([src], tmp_path / name, include_dirs=[tmp_path], quick=[src])))
+        return lib.q()
+
+    assert build("a.so") == 1
+    (first,) = (tmp_path / "cache").iterdir()
+    stamp = first.stat().st_mtime_ns
+    assert build("b.so") == 1
+    assert list((tmp_path / "cache").iterdir()) == [first] and first.stat().st_mtime_ns == stamp
+    (tmp_path / "value.h").write_text("#define VALUE 2\n")
+    assert build("c.so") == 2
+    assert len(list((tmp_path / "cache").iterdir())) == 2
+
+
+def test_an_unwritable_object_cache_is_one_clear_error(tmp_path, monkeypatch):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    monkeypatch.setenv(CACHE_VARIABLE, str(blocker / "cache"))
+    src = tmp_path / "q.c"
+    src.write_text("int q(void) { return 1; }\n")
+    with pytest.raises(CompileError, match=f"cannot write the object cache .*; set {CACHE_VARIABLE}"):
+        compile_shared([src], tmp_path / "q.so", quick=[src])

@@ -6,16 +6,20 @@ product stays warning-free.  Symbols are exported with the default visibility (t
 ``-ffp-contract=off`` keeps every multiply and add rounded on its own (no fused multiply-add, whatever the compiler
 or target), so that the native law computes what the Python law computes, to the last bit.
 
-Sources listed in ``quick`` (the casadi-generated MPC: some 80,000 lines for the three variants) are compiled with
-``-O1`` instead of ``-O2``: a third of the compile time (25 s against 70 s on a busy 2-core machine), the same solve
-times (``benchmarks/bench_mpc_solvers.py``), and the same numbers, since neither level changes IEEE rounding here.
+Sources listed in ``quick`` (the casadi-generated MPC: some 56,000 lines for the three variants) are compiled with
+``-O1`` instead of ``-O2`` (a third of the compile time, the same numbers: neither level changes IEEE rounding
+here), each into an object kept in a cache (``object_cache``) under the SHA-256 of what determines it: the
+compiler's identity (``cc --version``), the flags and the preprocessed source (so every header it includes counts
+too).  A build whose generated MPC has not changed links the cached object instead of compiling it again.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
 import shlex
 import subprocess
+import tempfile
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 
@@ -24,8 +28,23 @@ FLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-fPIC", "-shared", "-Wall", "-
 QUICK_FLAGS = tuple("-O1" if f == "-O2" else f for f in FLAGS)
 
 
+#: the environment variable naming the object cache folder (``object_cache``)
+CACHE_VARIABLE = "UNICYCLE_COSIM_CACHE"
+
+
 class CompileError(RuntimeError):
     """The C compiler failed or warned; the message holds its command line and output."""
+
+
+def object_cache() -> Path:
+    """The folder of cached objects: ``$UNICYCLE_COSIM_CACHE``, else ``$XDG_CACHE_HOME/unicycle-cosim/objects``,
+    else ``~/.cache/unicycle-cosim/objects``.  It holds only files this module writes, named by their key; remove
+    it at any time."""
+    named = os.environ.get(CACHE_VARIABLE, "").strip()
+    if named:
+        return Path(named)
+    base = os.environ.get("XDG_CACHE_HOME", "").strip() or Path.home() / ".cache"
+    return Path(base) / "unicycle-cosim" / "objects"
 
 
 def compiler() -> list[str]:
@@ -52,7 +71,8 @@ def compile_shared(sources: Iterable[str | os.PathLike], output: str | os.PathLi
     defines : mapping, optional
         Preprocessor macros: ``{"NAME": value}`` gives ``-DNAME=value``, ``{"NAME": None}`` gives ``-DNAME``.
     quick : iterable of paths
-        Those of ``sources`` to compile with ``QUICK_FLAGS`` (-O1), into objects linked with the others.
+        Those of ``sources`` to compile with ``QUICK_FLAGS`` (-O1), into objects linked with the others, taken from
+        the object cache when their preprocessed text, flags and compiler are those of a cached object.
     link : iterable of paths
         Objects or static libraries linked in after the sources (e.g. a QP solver's ``.a``).
 
@@ -79,26 +99,58 @@ def compile_shared(sources: Iterable[str | os.PathLike], output: str | os.PathLi
     if not set(quick_srcs) <= set(srcs):
         raise CompileError("the quick sources must be among the sources")
     srcs = [s for s in srcs if s not in quick_srcs]
-    objects = []
-    for i, src in enumerate(quick_srcs):
-        obj = out.with_name(f"{out.name}.quick{i}.o")
-        _run([*compiler(), *QUICK_FLAGS, *options, "-c", src, "-o", str(obj)])
-        objects.append(str(obj))
-    try:
-        _run([*compiler(), *FLAGS, *options, *srcs, *objects, *map(str, link), "-o", str(out), "-lm"])
-    finally:
-        for obj in objects:
-            Path(obj).unlink(missing_ok=True)
+    objects = [str(_cached_object(src, options)) for src in quick_srcs]
+    _run([*compiler(), *FLAGS, *options, *srcs, *objects, *map(str, link), "-o", str(out), "-lm"])
     return out
+
+
+def _cached_object(src: str, options: list[str]) -> Path:
+    """The object of ``src`` compiled with ``QUICK_FLAGS`` and ``options``, from the cache or compiled into it
+    (written under a temporary name and renamed, so that concurrent builds never see half an object)."""
+    cc = compiler()
+    preprocessed = _output([*cc, *QUICK_FLAGS, *options, "-E", "-P", src])
+    key = hashlib.sha256()
+    for part in (_output([*cc, "--version"]), " ".join(QUICK_FLAGS), preprocessed):
+        data = part.encode()
+        key.update(len(data).to_bytes(8, "little") + data)
+    folder = object_cache()
+    obj = folder / f"{key.hexdigest()}.o"
+    if obj.is_file():
+        return obj
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".partial-", suffix=".o", dir=folder)
+        os.close(fd)
+    except OSError as exc:
+        raise CompileError(f"cannot write the object cache {folder} ({exc.strerror}); set {CACHE_VARIABLE} to a "
+                           f"writable folder") from None
+    try:
+        _run([*cc, *QUICK_FLAGS, *options, "-c", src, "-o", tmp])
+        os.replace(tmp, obj)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+    return obj
 
 
 def _run(cmd: list[str]) -> None:
     """Run one compiler command; ``CompileError`` when it cannot start, fails or prints anything."""
-    try:
-        proc = subprocess.run(cmd, check=False, capture_output=True, text=True, errors="replace")
-    except OSError as exc:
-        raise CompileError(f"cannot run the C compiler {cmd[0]!r}: {exc}") from None
+    proc = _start(cmd)
     output_text = (proc.stdout + proc.stderr).strip()
     if proc.returncode != 0 or output_text:
         what = "failed" if proc.returncode != 0 else "warned"
         raise CompileError(f"the C compiler {what} (exit {proc.returncode}): {shlex.join(cmd)}\n{output_text}")
+
+
+def _output(cmd: list[str]) -> str:
+    """The standard output of a compiler command; ``CompileError`` when it cannot start, fails or warns."""
+    proc = _start(cmd)
+    if proc.returncode != 0 or proc.stderr.strip():
+        raise CompileError(f"the C compiler failed (exit {proc.returncode}): {shlex.join(cmd)}\n{proc.stderr.strip()}")
+    return proc.stdout
+
+
+def _start(cmd: list[str]) -> subprocess.CompletedProcess:
+    try:
+        return subprocess.run(cmd, check=False, capture_output=True, text=True, errors="replace")
+    except OSError as exc:
+        raise CompileError(f"cannot run the C compiler {cmd[0]!r}: {exc}") from None
