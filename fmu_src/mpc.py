@@ -52,10 +52,12 @@ _IPOPT = {
 _IPOPT_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 #: the Hessian's convexification in the real-time iteration (casadi ``convexify``): eigenvalues below ``margin`` are
-#: set to it.  The slacks enter the cost linearly, so their directions get the margin as curvature.  casadi's
-#: default of 200 Jacobi sweeps failed in about 1 % of the corrected variant's solves; 1000 never did
-#: (``benchmarks/bench_mpc_solvers.py``)
-CONVEXIFY = {"strategy": "eigen-clip", "margin": 1e-7, "max_iter_eig": 1000}
+#: set to it.  The slacks enter the cost and the constraints linearly, so their directions get the margin as
+#: curvature, and 1 / margin bounds how much the QP's solution moves with its data: with casadi's default 1e-7 an
+#: input moved by one ulp moved the commands by up to 1.6e-2 (paper run and 10 random cases, corrected), with 1e-3
+#: by 1.2e-8, while settling changed by under 0.5 % (1e-2: 6e-9, but settling 1.5 % later).  casadi's default of
+#: 200 eigenvalue sweeps failed on a few solves; 1000 never did
+CONVEXIFY = {"strategy": "eigen-clip", "margin": 1e-3, "max_iter_eig": 1000}
 #: the QP solver of the real-time iteration (casadi conic plugin), with its default settings
 QP_SOLVER = "daqp"
 #: statuses of a real-time iteration

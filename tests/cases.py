@@ -28,3 +28,15 @@ def random_case(paper: Scenario, seed: int) -> Scenario:
 
     return paper.replace(name=f"random-{seed}", initial={"pose": [float(x0), float(y0), float(theta0)]},
                          perturbations={"d1": profile(), "d2": profile()})
+
+
+class Nudged:
+    """Moves each number of the sequences it is given by one ulp, up or down as a seeded coin falls: the rounding
+    noise by which two hosts' inputs differ (``tests/test_closed_loop.py``, ``tests/test_native_law.py``)."""
+
+    def __init__(self, seed: int):
+        self.rng = np.random.default_rng(seed)
+
+    def __call__(self, values) -> tuple:
+        ups = self.rng.random(len(values)) < 0.5
+        return tuple(math.nextafter(v, math.inf if up else -math.inf) for v, up in zip(values, ups))

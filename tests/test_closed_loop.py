@@ -1,5 +1,6 @@
 """Closed-loop tests through orchestrator.api.run(engine="in-process"): the corrected variant on the paper scenario
-and on 20 seeded random cases, and the paper variants (which must complete and report what happened)."""
+and on 20 seeded random cases, the same runs with every controller input moved by one ulp at every step (the MPC's
+outcome must not depend on rounding noise), and the paper variants (which must complete and report what happened)."""
 
 from __future__ import annotations
 
@@ -8,9 +9,11 @@ import warnings
 
 import numpy as np
 import pytest
-from cases import random_case
+from cases import Nudged, random_case
 
+from fmu_src.law import ControlLaw
 from fmu_src.scenario import Scenario
+from orchestrator import inprocess
 from orchestrator.api import run
 
 N_RANDOM = 20
@@ -129,10 +132,19 @@ def test_random_cases_are_within_the_stated_ranges(paper):
     assert kinds == {"Sinusoid", "PiecewiseConstantRandom"}
 
 
+@pytest.fixture(scope="module")
+def random_runs(paper) -> dict:
+    """The corrected variant on each random case, ``RANDOM_STOP_TIME`` long: {seed: (scenario, result)}."""
+    runs = {}
+    for seed in range(N_RANDOM):
+        sc = random_case(paper, seed)
+        runs[seed] = (sc, _run(sc, "corrected", stop_time=RANDOM_STOP_TIME))
+    return runs
+
+
 @pytest.mark.parametrize("seed", range(N_RANDOM))
-def test_random_case(paper, seed):
-    sc = random_case(paper, seed)
-    res = _run(sc, "corrected", stop_time=RANDOM_STOP_TIME)
+def test_random_case(random_runs, seed):
+    sc, res = random_runs[seed]
     s = res.signals
     _assert_finite(s)
     _assert_constraints_every_step(s, sc)
@@ -142,6 +154,42 @@ def test_random_case(paper, seed):
     # the speed budget of correction 3 outranks the terminal set in the MPC: commands stay off the actuator limits
     ac = res.summary["actuation"]
     assert ac["saturated_fraction_v"] <= 0.01 and ac["saturated_fraction_omega"] <= 0.01, ac
+    # every state constraint of the corrected MPC is soft, so each QP of the real-time iteration is feasible: no
+    # solve fails
+    assert res.summary["mpc"]["calls"] > 0 and res.summary["mpc"]["failures"] == 0
+
+
+# ----------------------------------------------------------------------------------------------- rounding noise
+class _NudgedLaw:
+    """The law of a design seeing its pose and reference moved by one ulp at every step (``cases.Nudged``)."""
+
+    def __init__(self, design, seed: int):
+        self.law, self.nudge = ControlLaw(design), Nudged(seed)
+
+    def step(self, t, pose, reference, dt):
+        return self.law.step(t, self.nudge(pose), self.nudge(reference), dt)
+
+
+def _assert_insensitive(nominal, scenario, design, stop_time, seed, monkeypatch):
+    """The closed loop with nudged controller inputs: commands within 1e-6 of the nominal run's at every step,
+    and the same MPC outcomes (calls, failures, mode) at every step."""
+    monkeypatch.setattr(inprocess, "ControlLaw", lambda d: _NudgedLaw(d, seed))
+    nudged, _ = inprocess.simulate(scenario, design, stop_time, scenario.step_size)
+    assert nudged.shape == nominal.shape
+    for name in ("v", "omega"):
+        assert np.max(np.abs(nudged[name] - nominal[name])) <= 1e-6, name
+    for name in ("mode", "mpc_calls", "mpc_failures"):
+        assert np.array_equal(nudged[name], nominal[name]), name
+
+
+def test_rounding_noise_does_not_change_the_paper_run(corrected, paper, monkeypatch):
+    _assert_insensitive(corrected.signals, paper, corrected.design, paper.stop_time, 0, monkeypatch)
+
+
+@pytest.mark.parametrize("seed", range(N_RANDOM))
+def test_rounding_noise_does_not_change_a_random_case(random_runs, seed, monkeypatch):
+    sc, res = random_runs[seed]
+    _assert_insensitive(res.signals, sc, res.design, RANDOM_STOP_TIME, seed, monkeypatch)
 
 
 # ----------------------------------------------------------------------------------------------- paper variants
