@@ -24,7 +24,7 @@ import warnings
 
 import numpy as np
 import pytest
-from cases import random_case
+from cases import Nudged, random_case
 
 from fmu_src.design import design as make_design
 from fmu_src.design_document import VARIANTS
@@ -36,6 +36,7 @@ from fmu_src.native.design_header import DesignHeaderError, header_text, write_d
 from fmu_src.scenario import Scenario
 from orchestrator import inprocess
 from orchestrator.results import COMMANDS, POSE, REFERENCE
+from plant_model import UnicyclePlant
 
 DT = 1e-3
 OUTPUTS = (*COMMANDS, *DIAGNOSTIC_NAMES)
@@ -196,6 +197,39 @@ def test_native_law_equals_the_rti_law_on_a_random_case(make_law, rti_scenario, 
     native = make_law("corrected").drive(columns(signals, (*POSE, *REFERENCE)))
     assert_same(native, columns(signals, OUTPUTS))
     assert signals["mpc_calls"][-1] > 0
+
+
+# ------------------------------------------------------------------ closed loop: rounding noise
+def native_loop(law: NativeLaw, scenario: Scenario, stop_time: float, nudge=None) -> np.ndarray:
+    """The closed loop of the native law and the Python plant, stepped as ``orchestrator.inprocess`` does (the
+    reference at t_(k-1) + DT); ``nudge`` moves the law's inputs.  Rows: v, omega, then the diagnostics."""
+    ref = scenario.reference()
+    plant = UnicyclePlant(scenario.pose0, scenario.d1, scenario.d2)
+    rows = []
+    for k in range(round(stop_time / DT) + 1):
+        t = k * DT
+        r = ref.sample(t if k == 0 else (k - 1) * DT + DT)
+        pose, rv = plant.pose, (r.x, r.y, r.theta, r.v, r.omega)
+        if nudge is not None:
+            pose, rv = nudge(pose), nudge(rv)
+        rows.append(law.step(t, pose, rv))
+        plant.step(t, DT, rows[-1][0], rows[-1][1])
+    return np.array(rows)
+
+
+@pytest.mark.parametrize("seed", [None, *range(20)])
+def test_rounding_noise_does_not_change_the_native_closed_loop(make_law, rti_scenario, seed):
+    """The paper run (seed None, 40 s) and 20 random cases (``RANDOM_STOP``) with every input of the C law moved by
+    one ulp at every step: commands within 1e-6 of the nominal loop's at every step, the same MPC outcomes."""
+    sc = rti_scenario if seed is None else random_case(rti_scenario, seed)
+    stop = sc.stop_time if seed is None else RANDOM_STOP
+    nominal = native_loop(make_law("corrected"), sc, stop)
+    nudged = native_loop(make_law("corrected"), sc, stop, Nudged(0 if seed is None else seed + 1))
+    assert np.max(np.abs(nudged[:, :2] - nominal[:, :2])) <= 1e-6
+    for name in ("mode", "mpc_calls", "mpc_failures"):
+        j = OUTPUTS.index(name)
+        assert np.array_equal(nudged[:, j], nominal[:, j]), name
+    assert nominal[-1, OUTPUTS.index("mpc_calls")] > 0 and nominal[-1, OUTPUTS.index("mpc_failures")] == 0
 
 
 # ------------------------------------------------------------------ bad input, reset, state
