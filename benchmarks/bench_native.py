@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 from machine import machine, publish  # benchmarks/machine.py, beside this script
 
+from orchestrator.hosts import empty_environment
 from fmu_src.scenario import Scenario
 from orchestrator.api import run
 from orchestrator.cosim import packaging
@@ -88,7 +89,7 @@ def _spread(values) -> dict:
 def _c_master(exe: Path, dirs: dict[str, Path], steps: int, dt: float, csv: Path) -> tuple[float, float]:
     """(loop wall time reported by the master, whole process wall time)."""
     t0 = time.perf_counter()
-    proc = subprocess.run(["env", "-i", "PATH=/usr/bin:/bin", str(exe), *loop_arguments(dirs, steps, dt, csv)],
+    proc = subprocess.run([*empty_environment(), str(exe), *loop_arguments(dirs, steps, dt, csv)],
                           capture_output=True, text=True, timeout=1800)
     process = time.perf_counter() - t0
     if proc.returncode != 0:

@@ -23,7 +23,8 @@ silent).  ``check_matrix`` returns them; ``check_fmu`` the problems alone, one l
     process down: the check it interrupted fails with the reason, the later ones are skipped;
 ``C host`` (``hosts``)
     ``check_host.c`` (shipped with this package), compiled with the system's C compiler, loads the FMU with
-    dlopen in a process started with an empty environment (``env -i PATH=/usr/bin:/bin``), runs the short run's
+    dlopen in a process started with an empty environment (``env -i PATH=/usr/bin:/bin`` and the CPU-feature
+    settings of this machine, ``hosts.empty_environment``), runs the short run's
     10 steps and must give the short run's outputs (relative 1e-12);
 ``libcosimpy`` (``hosts``)
     libcosim (OSP) runs the same 10 steps in a child process and must give the same outputs (relative 1e-9:

@@ -19,6 +19,17 @@ from .compliance import FAIL, PASS, SKIP, Outcome
 
 STEPS, STEP = 10, 1e-3
 SOURCE = Path(__file__).resolve().parent / "check_host.c"
+#: what a host started with an empty environment keeps: the settings that choose which CPU features this machine's
+#: libm (glibc's tunables), numpy and OpenBLAS use, so that the host computes as the process comparing with it does
+#: (a dropped ``GLIBC_TUNABLES`` is another libm variant: another machine), not the user's session
+CPU_FEATURE_VARIABLES = ("GLIBC_TUNABLES", "NPY_DISABLE_CPU_FEATURES", "OPENBLAS_CORETYPE")
+
+
+def empty_environment() -> list[str]:
+    """The command prefix that starts a program as a non-Python tool would: ``env -i PATH=/usr/bin:/bin`` and the
+    ``CPU_FEATURE_VARIABLES`` that are set here."""
+    kept = [f"{name}={os.environ[name]}" for name in CPU_FEATURE_VARIABLES if name in os.environ]
+    return ["env", "-i", "PATH=/usr/bin:/bin", *kept]
 _TYPE = {"Real": "r", "Integer": "i", "Boolean": "b"}
 #: the child's program of the libcosimpy check: ``python -c _LIBCOSIM FMU RESULT_JSON STEPS H`` writes the outputs
 #: after the steps, {name: value}
@@ -81,8 +92,8 @@ def c_host(fmu_dir: Path, md, expected: dict, scratch: Path) -> Outcome:
     outputs = [v for v in md.modelVariables if v.causality == "output" and v.type in _TYPE]
     args = [f"{_TYPE[v.type]}:{v.valueReference}" for v in outputs]
     try:
-        proc = subprocess.run(["env", "-i", "PATH=/usr/bin:/bin", str(exe), str(fmu_dir.resolve()), str(STEPS),
-                               repr(STEP), *args], capture_output=True, timeout=compliance.RUN_TIMEOUT, cwd=scratch)
+        proc = subprocess.run([*empty_environment(), str(exe), str(fmu_dir.resolve()), str(STEPS), repr(STEP), *args],
+                              capture_output=True, timeout=compliance.RUN_TIMEOUT, cwd=scratch)
     except subprocess.TimeoutExpired:
         return Outcome(FAIL, [f"C host: did not end within {compliance.RUN_TIMEOUT:g} s and was stopped"])
     lines = proc.stdout.decode(errors="replace").splitlines()

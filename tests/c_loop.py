@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 from fmpy import read_model_description
 
+from orchestrator.hosts import empty_environment
 from fmu_src.law import DIAGNOSTIC_NAMES
 from fmu_src.systems.loop import COMMANDS, CONNECTIONS, ELEMENTS, POSE, REFERENCE, SEQUENTIAL_ORDER
 
@@ -60,6 +61,7 @@ def loop_arguments(fmu_dirs: dict[str, Path], steps: int, dt: float, out: Path) 
 
 
 def run_loop(exe: Path, fmu_dirs: dict[str, Path], steps: int, dt: float, out: Path) -> subprocess.CompletedProcess:
-    """Run the C loop master with an empty environment (``env -i PATH=/usr/bin:/bin``)."""
-    return subprocess.run(["env", "-i", "PATH=/usr/bin:/bin", str(exe), *loop_arguments(fmu_dirs, steps, dt, out)],
+    """Run the C loop master with an empty environment (``orchestrator.hosts.empty_environment``: ``env -i`` keeping
+    only PATH and the CPU-feature settings of this machine)."""
+    return subprocess.run([*empty_environment(), str(exe), *loop_arguments(fmu_dirs, steps, dt, out)],
                           capture_output=True, text=True, timeout=1800)

@@ -86,3 +86,40 @@ def libcosim_run(execution, steps: int, step: float) -> np.ndarray:
     for i, name in enumerate(columns):
         out[name] = rows[:, i]
     return out
+
+
+def jacobi_on(fmu_paths: dict, times: np.ndarray, workdir, zero_start: bool = False) -> np.ndarray:
+    """The orchestrator's Jacobi master (``orchestrator.cosim.simulate``, master "jacobi") on another clock: the
+    same calls, in the same order, with ``fmi2DoStep(times[k], times[k + 1] - times[k])``; one row per point of
+    ``times[:-1]`` (the last point only ends the last step).  ``fmu_paths``: {model name: FMU file}.
+    ``zero_start``: the first step's inputs are 0.0 instead of the FMUs' initial outputs."""
+    from orchestrator.cosim import Slave
+    from orchestrator.results import to_array
+
+    slaves = [Slave(fmu_paths[name], instance, workdir) for name, instance in
+              (("UnicycleReference", "reference"), ("UnicycleController", "controller"), ("UnicyclePlant", "plant"))]
+    try:
+        for s in slaves:
+            s.start(0.0)
+        ref, ctrl, plant = slaves
+        ports = ref_out, ctrl_in, ctrl_out, plant_in, plant_out = (
+            ref.port(REFERENCE, "out"), ctrl.port((*POSE, *REFERENCE), "in"), ctrl.port(CONTROLLER_COLUMNS, "out"),
+            plant.port(COMMANDS, "in"), plant.port(POSE, "out"))
+        for p in ports:
+            p.bind()
+        pose, refv, cmd = plant_out.get(), ref_out.get(), ctrl_out.get()
+        if zero_start:
+            pose, refv, cmd = [0.0] * len(pose), [0.0] * len(refv), [0.0] * len(cmd)
+        rows = []
+        for t, h in zip(times[:-1].tolist(), np.diff(times).tolist()):
+            ctrl_in.set(pose + refv)
+            plant_in.set(cmd[:2])
+            for s in (ctrl, plant, ref):
+                s.step(t, h)
+            cmd = ctrl_out.get()
+            rows.append((t, *pose, *refv, *cmd))
+            pose, refv = plant_out.get(), ref_out.get()
+    finally:
+        for s in slaves:
+            s.close()
+    return to_array(rows)

@@ -17,6 +17,7 @@ from fmpy import read_model_description
 from fmpy.fmi2 import FMU2Slave, fmi2Real, fmi2ValueReference
 from fmpy.validation import validate_fmu
 
+from orchestrator.hosts import empty_environment
 from fmu_src.fmi import build
 from fmu_src.fmi.model_description import validate_xsd
 
@@ -164,7 +165,7 @@ def fmpy_trajectory(fmu_dir: Path, steps: int = 1000) -> np.ndarray:
 
 def run_host(exe: Path, fmu_dir: Path, *args: str) -> subprocess.CompletedProcess:
     """Run the C host with an empty environment (no PYTHONPATH, no LD_PRELOAD)."""
-    return subprocess.run(["env", "-i", "PATH=/usr/bin:/bin", str(exe), str(fmu_dir), *args],
+    return subprocess.run([*empty_environment(), str(exe), str(fmu_dir), *args],
                           capture_output=True, text=True, timeout=300)
 
 
@@ -215,7 +216,7 @@ def test_c_host_environment_override(fmi2_host, dummy_fmu_dir):
     """UNICYCLE_FMU_PYTHONPATH replaces the recorded site-packages in a non-Python host."""
     site_dir = json.loads((dummy_fmu_dir / "resources" / "fmu_environment.json").read_text())["site_packages"][0]
     for value, ok in ((site_dir, True), ("/nonexistent", False)):
-        proc = subprocess.run(["env", "-i", "PATH=/usr/bin:/bin", f"UNICYCLE_FMU_PYTHONPATH={value}",
+        proc = subprocess.run([*empty_environment(), f"UNICYCLE_FMU_PYTHONPATH={value}",
                                str(fmi2_host), str(dummy_fmu_dir), "--steps", "5"],
                               capture_output=True, text=True, timeout=300)
         assert (proc.returncode == 0) is ok, proc.stderr

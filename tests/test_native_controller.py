@@ -9,8 +9,8 @@
   (a design depends on the start pose only through its initial predictor box, which the law re-initialises at the
   first MPC instant; both sides use the same design, so the comparison is exact all the same).
 * Closed loop: ``run(kind="native")`` (fmpy, Gauss-Seidel) and the C loop master (``tests/host/fmi2_loop.c``,
-  under ``env -i PATH=/usr/bin:/bin``) give the signals and summary figures (times to the ms step, values to
-  1e-9) of the in-process loop (``orchestrator.inprocess``: the Python law with the rti solver and ``plant_model``).
+  in an empty environment but for this machine's CPU-feature settings) give the signals, to the last bit, and
+  the summary figures of the in-process loop (``orchestrator.inprocess``: the Python law with the rti solver and ``plant_model``).
   That loop samples the reference where a master has the reference FMU, at t_(k-1) + h, which differs from k h in
   the last bit at some steps (436 of the first 2000), so that both loops compute the same doubles.
 * FMU state: save at 1 s (an MPC instant), 1.025 s (inside an MPC application interval, the command held), 5 s
@@ -221,12 +221,13 @@ def python_loop(rti_scenario, rti_designs) -> np.ndarray:
 
 
 def assert_same_loop(got: np.ndarray, want: np.ndarray, scenario: Scenario) -> None:
-    """The same closed loop: every signal to 1e-9 (the solve time where positive) and the summary figures."""
+    """The same closed loop: every signal the same double (the same operations with the same libm; the solve time
+    only where positive) and the summary figures."""
     assert got.size == want.size
     for name in want.dtype.names:
         if name != WALL:
             diff = np.abs(got[name].astype(float) - want[name].astype(float))
-            assert diff.max() <= 1e-9, (name, int(np.argmax(diff)), float(diff.max()))
+            assert diff.max() == 0.0, (name, int(np.argmax(diff)), float(diff.max()))
     assert np.array_equal(got[WALL] > 0, want[WALL] > 0)
     assert_same_figures(summarise(got, scenario, VARIANT, "fmpy", 0.0, DT),
                         summarise(want, scenario, VARIANT, "in-process", 0.0, DT))

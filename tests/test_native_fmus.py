@@ -42,6 +42,7 @@ from test_product_fmus import (  # noqa: F401 - the generic tests, collected her
     test_two_instances_are_independent)
 
 import plant_model
+from orchestrator.hosts import empty_environment
 from fmu_src.reference import reference_from_dict
 from orchestrator.compliance import check_fmu
 
@@ -404,7 +405,7 @@ def test_references_strings_unsupported_calls_and_experiment_setup_are_checked(f
 
 # ------------------------------------------------------------------ the C host
 def host(exe: Path, fmu_dir: Path, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(["env", "-i", "PATH=/usr/bin:/bin", str(exe), str(fmu_dir), *args], capture_output=True,
+    return subprocess.run([*empty_environment(), str(exe), str(fmu_dir), *args], capture_output=True,
                           text=True, timeout=600)
 
 

@@ -23,6 +23,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2Boolean, fmi2Integer, fmi2Real, fmi2String
                        fmi2ValueReference)
 from fmpy.validation import validate_fmu
 
+from orchestrator.hosts import empty_environment
 from fmu_src.design import Design
 from fmu_src.fmi.model_description import validate_xsd
 from fmu_src.fmi.package import build_all
@@ -247,7 +248,7 @@ def c_host_run(exe: Path, fmu_dir: Path, inst: Fmu, inputs: np.ndarray, tmp_path
         lines += [" ".join(repr(float(x)) for x in row) for row in inputs]
         table.write_text("\n".join(lines) + "\n")
         args += ["--inputs", str(table)]
-    proc = subprocess.run(["env", "-i", "PATH=/usr/bin:/bin", str(exe), str(fmu_dir), *args],
+    proc = subprocess.run([*empty_environment(), str(exe), str(fmu_dir), *args],
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     lines = proc.stdout.splitlines()
@@ -305,8 +306,10 @@ def test_libcosim_matches_fmpy(fmus, fmu_dirs, closed_loop, name):
                            observer.last_boolean_values(index, [vr[n] for n in by_type["Boolean"]])))
         rows.append([float(got[n]) for n in inst.outputs])
     (got_v, got_t), (ref_v, ref_t) = comparable(inst, np.array(rows)), comparable(inst, ref)
-    # libcosim's time is integer ns, converted to seconds in its own way: equal up to rounding
-    np.testing.assert_allclose(got_v, ref_v, rtol=1e-9, atol=1e-12)
+    # libcosim's time is integer ns, converted to seconds in its own way: t_k and h_k differ from fmpy's in the last
+    # bit at some steps, which moves the controller's outputs by about 1e-11 (the law's response to rounding noise
+    # stays below 1e-6: tests/test_closed_loop.py), far below what a wrong value transfer would give
+    np.testing.assert_allclose(got_v, ref_v, rtol=0, atol=1e-9)
     assert np.array_equal(got_t, ref_t)
 
 
