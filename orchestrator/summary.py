@@ -128,6 +128,7 @@ def summarise(signals: np.ndarray, scenario, variant: str, engine: str, wall_tim
         },
         "predictor": {"inclusion_rate": float(np.mean(signals["included"]))},
         "mpc": {
+            "solver": scenario.mpc_solver,
             "calls": int(calls[-1]),
             "failures": int(signals["mpc_failures"][-1]),
             "solve_time_median_s": float(np.median(solves)) if solves.size else None,
@@ -189,7 +190,7 @@ def text_summary(summary: dict) -> str:
         f"actuation: saturated v {ac['saturated_fraction_v'] * 100:.2f} %, omega "
         f"{ac['saturated_fraction_omega'] * 100:.2f} % of the steps; RMS step change over the {win} "
         f"v {ac['rms_step_change_v_last_10s']:.3g} m/s, omega {ac['rms_step_change_omega_last_10s']:.3g} rad/s",
-        f"MPC: {mp['calls']} calls, {mp['failures']} failed"
+        f"MPC ({mp['solver']}): {mp['calls']} calls, {mp['failures']} failed"
         + (f", in charge {mp['time_in_mpc_mode_s']:.12g} s, last at t = {mp['last_mpc_time']:.12g} s"
            if mp["last_mpc_time"] is not None else ", never in charge")
         + solve,

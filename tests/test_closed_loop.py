@@ -110,6 +110,7 @@ def test_corrected_actuation(corrected):
 
 def test_corrected_mpc(corrected):
     mp = corrected.summary["mpc"]
+    assert mp["solver"] == corrected.design.mpc["solver"] == "rti"  # the default, named in summary and design
     assert mp["calls"] > 0
     assert mp["failures"] == 0
     assert corrected.signals["mpc_failures"].max() == 0
