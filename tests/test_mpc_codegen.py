@@ -59,8 +59,10 @@ def mpc_lib(designs, tmp_path_factory):
     folder = tmp_path_factory.mktemp("mpc_codegen")
     sources = write_mpc_sources(designs, folder)
     include, library = daqp_paths()
-    return _load(compile_shared(sources, folder / "libmpc_test.so", include_dirs=(folder, NATIVE_DIR, include),
-                                quick=sources[:1], link=[library]))
+    lib = _load(compile_shared(sources, folder / "libmpc_test.so", include_dirs=(folder, NATIVE_DIR, include),
+                               quick=sources[:1], link=[library]))
+    lib.generated_source = sources[0].read_text()
+    return lib
 
 
 def _dims(lib, index):
@@ -212,6 +214,14 @@ def test_generated_library_needs_only_libc_and_libm(mpc_lib):
     out = subprocess.run(["readelf", "-d", mpc_lib._name], capture_output=True, text=True, check=True).stdout
     needed = [line.split("[")[1].rstrip("]") for line in out.splitlines() if "(NEEDED)" in line]
     assert needed and set(needed) <= {"libc.so.6", "libm.so.6"}, needed
+
+
+def test_the_generated_code_reports_a_failed_daqp_setup(mpc_lib):
+    """The compiled MPC carries the mended setup failure (an uninitialised flag cannot be caught by running it)."""
+    from fmu_src.native.mpc_codegen import _DAQP_SETUP_MENDED, _DAQP_SETUP_RETURN
+
+    assert mpc_lib.generated_source.count(_DAQP_SETUP_MENDED) == 1
+    assert _DAQP_SETUP_RETURN not in mpc_lib.generated_source
 
 
 def test_the_daqp_setup_failure_is_mended_or_the_code_refused():
