@@ -9,14 +9,24 @@ complete:
   backup is removed, so there is never a moment with neither; a file is renamed over the target;
 * on any failure the staging folder (or file) and the parent folders it created are removed and the old content
   stays;
-* every folder the tool creates carries the marker file ``.unicycle-cosim``; every design JSON it writes carries
-  ``"written_by": "unicycle-cosim"``.
+* every folder the tool creates carries the marker file ``.unicycle-cosim``, which lists every entry (file or
+  folder, by its path relative to the folder) the tool put there; an output written into a folder the tool wrote
+  is added to its list; every design JSON it writes carries ``"written_by": "unicycle-cosim"``.
 
 Refused with an ``OutputError`` naming the path and the rule, before anything is written: an existing folder
-that is not empty and has no marker; an existing file that is not a JSON document written by the tool (unless
-``force``); a folder where a file is wanted or the reverse; the working directory, any of its parents, the home
-folder and ``/``; with ``root``, a path that does not lie strictly under ``root``; a path that cannot be created
-(under a regular file, on a read-only or virtual file system).
+that is not empty and has no marker; a folder of the tool's that holds an entry its marker does not list (a file of
+the user's: replacing the folder would delete it, so the message names it and nothing is moved or deleted; an entry
+of a name the tool wrote is the tool's, whatever its content) or whose marker lists nothing (written by an earlier
+version of the tool, which kept no list); an existing file that is not a JSON document written by the tool (unless
+``force``); a folder where a file is wanted or the reverse; with ``parents=False``, a target whose folder does not
+exist (a typo in a path creates no folders); the working directory, any of its parents, the home folder and ``/``;
+with ``root``, a path that does not lie strictly under ``root``; a path that cannot be created (under a regular
+file, on a read-only or virtual file system).  ``check_apart`` refuses two outputs of one command at the same path
+or one inside the other (each is replaced as a whole, so writing one would delete the other).
+
+A write the file system refuses for want of room (``ENOSPC``, ``EDQUOT``), or any failure to write inside the
+staging folder or to swap it in, raises ``WriteError`` naming the output and the file (a full disk is no defect of
+the user's input, nor of the tool); the previous content stays, as for any failure.
 
 Folders and files are created with the modes the user's umask gives (``0o777``/``0o666`` masked, never
 ``tempfile``'s private ``0o700``/``0o600``), so others on a shared machine read the outputs when the umask lets them.
@@ -38,6 +48,7 @@ the orchestrator write through it, and the data flow goes one way, from ``fmu_sr
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
 import re
@@ -49,7 +60,13 @@ from pathlib import Path
 
 TOOL = "unicycle-cosim"
 MARKER = f".{TOOL}"
-MARKER_TEXT = f"{TOOL}\nThis folder was written by {TOOL}; its next run or build replaces it as a whole.\n"
+MARKER_TEXT = (f"{TOOL}\nThis folder was written by {TOOL}, which lists below everything it put here. Its next run "
+               f"or build replaces the folder as a whole, unless something in it is not on the list (a file of yours): "
+               f"then it refuses, naming it, and changes nothing.\n")
+#: the line of the marker that lists the entries the tool wrote (JSON, paths relative to the folder, ``/`` between)
+_ENTRIES = "entries: "
+#: the errors of a file system that refuses a write for want of room, whatever the file
+_FULL = (errno.ENOSPC, errno.EDQUOT)
 #: this machine's name as it appears in the names of staging and scratch folders
 HOST = re.sub(r"[^A-Za-z0-9.-]", "_", socket.gethostname()) or "localhost"
 _OWNED_NAME = re.compile(r"^\..+\.(?:partial|work)-(?P<pid>\d+)-(?P<host>[A-Za-z0-9.-]+)-[0-9a-f]{8}$")
@@ -57,6 +74,18 @@ _OWNED_NAME = re.compile(r"^\..+\.(?:partial|work)-(?P<pid>\d+)-(?P<host>[A-Za-z
 
 class OutputError(Exception):
     """An output path the tool refuses to write (the user's input); the message names the path and the rule."""
+
+
+class WriteError(OSError):
+    """Writing an output failed in the file system (a full disk, a quota, an I/O error): neither the user's input
+    nor a defect of the tool.  ``str()`` is the one-line message, naming the output and the file; ``errno`` is the
+    file system's."""
+
+    def __init__(self, code: int | None, message: str):
+        super().__init__(code, message)
+
+    def __str__(self) -> str:
+        return self.strerror
 
 
 class Interrupted(BaseException):
@@ -177,6 +206,108 @@ def owns_folder(path: str | Path) -> bool:
         return False
 
 
+def marker_text(entries) -> str:
+    """The text of a marker file listing ``entries`` (paths relative to its folder, ``/`` between the parts)."""
+    return f"{MARKER_TEXT}{_ENTRIES}{json.dumps(sorted(set(entries)))}\n"
+
+
+def listed_entries(folder: str | Path) -> set[str] | None:
+    """The entries the marker of ``folder`` lists; None without a marker, or with one that lists nothing (written by
+    an earlier version of the tool)."""
+    try:
+        lines = (Path(folder) / MARKER).read_text().splitlines()
+    except (OSError, UnicodeDecodeError):
+        return None
+    listed = next((line[len(_ENTRIES):] for line in lines if line.startswith(_ENTRIES)), None)
+    if not lines or not lines[0].startswith(TOOL) or listed is None:
+        return None
+    try:
+        entries = json.loads(listed)
+    except ValueError:
+        return None
+    return set(entries) if isinstance(entries, list) and all(isinstance(e, str) for e in entries) else None
+
+
+def foreign_entries(folder: str | Path) -> list[Path] | None:
+    """What the folder ``folder`` holds that the tool did not write: each entry its marker does not list (the
+    topmost of such a tree), where a listed subfolder whose own marker lists entries answers for its content; the
+    marker files and the staging and scratch entries of the tool's processes aside.  None when the marker lists
+    nothing (no marker, or one of an earlier version): then nothing in it can be told to be the tool's.
+    ``OSError`` if a folder cannot be read."""
+    folder = Path(folder)
+    listed = listed_entries(folder)
+    if listed is None:
+        return None
+    found = []
+
+    def walk(here: Path, prefix: str) -> None:
+        for entry in sorted(here.iterdir()):
+            if entry.name == MARKER or _OWNED_NAME.match(entry.name):
+                continue
+            rel = prefix + entry.name
+            if rel not in listed:
+                found.append(entry)
+            elif entry.is_dir() and not entry.is_symlink():
+                inner = foreign_entries(entry)
+                if inner is None:
+                    walk(entry, f"{rel}/")
+                else:
+                    found.extend(inner)
+
+    walk(folder, "")
+    return found
+
+
+def _entries(folder: Path) -> list[str]:
+    """Every entry under ``folder`` (its marker aside), as paths relative to it with ``/`` between the parts."""
+    return [p.relative_to(folder).as_posix() for p in folder.rglob("*") if p.name != MARKER]
+
+
+def _write_marker(folder: Path, entries) -> None:
+    """Write the marker of ``folder`` listing ``entries``, replacing an existing one by a rename (never half-written)."""
+    tmp = _create(folder, f"{MARKER}.partial-", file=True)
+    try:
+        tmp.write_text(marker_text(entries))
+        os.replace(tmp, folder / MARKER)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def _record(folder: Path, name: str) -> None:
+    """Add ``name`` to the list of the marker of ``folder`` if it has one (an output written into a folder the tool
+    wrote is the tool's too); a folder without a list is left as it is."""
+    listed = listed_entries(folder)
+    if listed is not None and name not in listed:
+        _write_marker(folder, listed | {name})
+
+
+def _named(exc: OSError) -> Path | None:
+    """The file an ``OSError`` names, if it names one by its path."""
+    name = exc.filename
+    return Path(os.fsdecode(name)) if isinstance(name, (str, bytes, os.PathLike)) else None
+
+
+def check_apart(a: str | Path, a_what: str, b: str | Path, b_what: str) -> None:
+    """Refuse (``OutputError``) two outputs of one command at the same path or one inside the other: each is written
+    through ``Staged`` and replaced as a whole, so writing one would delete the other.  Paths that cannot be
+    resolved are left to ``Staged`` to refuse."""
+    try:
+        ra, rb = Path(a).resolve(), Path(b).resolve()
+    except (OSError, RuntimeError):
+        return
+    if ra == rb:
+        rule = "are the same folder"
+    elif ra.is_relative_to(rb):
+        rule = f"overlap: the {a_what} lies inside the {b_what}"
+    elif rb.is_relative_to(ra):
+        rule = f"overlap: the {b_what} lies inside the {a_what}"
+    else:
+        return
+    raise OutputError(f"the {a_what} '{a}' and the {b_what} '{b}' {rule}; each is replaced as a whole, so writing "
+                      "one would delete the other: give two separate folders; nothing was written")
+
+
 def owns_file(path: str | Path) -> bool:
     """True when ``path`` is a JSON document written by the tool (``"written_by": "unicycle-cosim"``)."""
     try:
@@ -205,12 +336,15 @@ class Staged:
         Stage a file instead of a folder.
     force : bool
         Replace an existing file that the tool did not write (files only).
+    parents : bool
+        Create the missing folders on the way to ``target`` (each then carries the marker); False refuses a target
+        whose folder does not exist.
     """
 
     def __init__(self, target: str | Path, what: str, root: str | Path | None = None, file: bool = False,
-                 force: bool = False):
+                 force: bool = False, parents: bool = True):
         self.shown = Path(target)
-        self.what, self.root, self.file, self.force = what, root, file, force
+        self.what, self.root, self.file, self.force, self.parents = what, root, file, force, parents
         self.path: Path | None = None
         self._created: list[Path] = []
         try:
@@ -236,6 +370,9 @@ class Staged:
         above = next((p for p in t.parents if os.path.lexists(p)), None)
         if above is not None and not above.is_dir():
             raise self._refuse(f"lies under '{above}', which is not a folder")
+        if not self.parents and not os.path.isdir(t.parent):  # (isdir: False for a name too long, too)
+            raise self._refuse(f"cannot be written: its folder '{self.shown.parent}' does not exist (no folder is "
+                               "created for it: create it first, or correct the path)")
         if not os.path.lexists(t):
             return
         if self.file:
@@ -248,12 +385,24 @@ class Staged:
             if not t.is_dir():
                 raise self._refuse("exists and is not a folder")
             try:
-                used = any(t.iterdir())
+                names = [p.name for p in t.iterdir()]
+                foreign = foreign_entries(t)
             except OSError as exc:
                 raise self._refuse(f"cannot be read ({exc.strerror})") from None
-            if used and not owns_folder(t):
+            if names and not owns_folder(t):
                 raise self._refuse(f"holds files {TOOL} did not write (no {MARKER} marker in it), so it is not "
                                    "replaced; choose a new or empty folder")
+            if foreign is None and any(n != MARKER for n in names):
+                raise self._refuse(f"was written by an earlier version of {TOOL}, which kept no list of the files it "
+                                   "wrote, so a file of yours in it cannot be told from the tool's and it is not "
+                                   "replaced; remove or rename that folder once, or choose another")
+            if foreign:
+                shown = [f"'{self.shown / p.relative_to(t)}'" for p in foreign]
+                listing = ", ".join(shown[:3]) + (f" and {len(shown) - 3} more" if len(shown) > 3 else "")
+                it = "it" if len(shown) == 1 else "them"
+                raise self._refuse(f"holds {listing}, which {TOOL} did not write; replacing the folder would delete "
+                                   f"{it}, so it is not replaced: move {it} out of the folder, or choose another "
+                                   "folder")
 
     def __enter__(self) -> Path:
         self.check()
@@ -271,21 +420,54 @@ class Staged:
     def __exit__(self, exc_type, exc, tb) -> bool:
         try:
             if exc_type is None:
-                self._commit()
-                for folder in self._created:  # folders the tool created carry its marker too
-                    (folder / MARKER).write_text(MARKER_TEXT)
-                self._created = []
+                try:
+                    self._commit()
+                except OSError as error:
+                    raise self._write_error(error) from None
         finally:
             self._discard()
+        if isinstance(exc, OSError) and not isinstance(exc, WriteError) and self._about_this(exc):
+            raise self._write_error(exc) from None
         return False
+
+    def _about_this(self, exc: OSError) -> bool:
+        """Whether an error raised while the content was written is a failed write of this output: the file system
+        is full, or the file is in the staging folder (any other OSError, e.g. of an FMU binary, is not)."""
+        path = _named(exc)
+        return exc.errno in _FULL or (path is not None and self.path is not None and path.is_relative_to(self.path))
+
+    def _write_error(self, exc: OSError) -> WriteError:
+        """The one-line ``WriteError`` of a failed write: the output, the file system's reason and the file."""
+        at = ""
+        path = _named(exc)
+        if path is not None:
+            if self.path is not None and path.is_relative_to(self.path):  # the staging name means nothing to the user
+                path = self.shown / path.relative_to(self.path) if not self.file else self.shown
+            at = f" (at '{path}')"
+        reason = exc.strerror or str(exc)
+        return WriteError(exc.errno, f"cannot write the {self.what} '{self.shown}': {reason}{at}; nothing was "
+                                     "written, what was there before is left as it was")
 
     def _commit(self) -> None:
         self.check()  # the target may have changed while the content was being written
         t = self.target
+        chain = [t, *self._created]
+        for child, folder in zip(chain, self._created):  # the folders created on the way list the next one
+            _write_marker(folder, [child.name])
         if self.file:
             os.replace(self.path, t)
-            return
-        (self.path / MARKER).write_text(MARKER_TEXT)
+        else:
+            self._swap(t)
+        self._created = []
+        try:  # an existing folder of the tool's lists what was written into it
+            _record(chain[-1].parent, chain[-1].name)
+        except OSError:  # unlisted, the output only makes a later replacement of that folder refuse: the safe side
+            pass
+
+    def _swap(self, t: Path) -> None:
+        """Rename the staging folder, its entries listed in its marker, to ``t``; an existing ``t`` goes to a
+        backup first, removed once the new folder is in place (put back if the rename fails)."""
+        _write_marker(self.path, _entries(self.path))
         if not os.path.lexists(t):
             os.rename(self.path, t)
             return
@@ -307,6 +489,7 @@ class Staged:
                 shutil.rmtree(self.path)
         for folder in self._created:  # deepest first
             try:
+                (folder / MARKER).unlink(missing_ok=True)
                 folder.rmdir()
             except OSError:
                 break

@@ -3,9 +3,11 @@ testcase per FMU and check, the format CI services read)."""
 
 from __future__ import annotations
 
-import os
+import contextlib
 from pathlib import Path
 from xml.etree import ElementTree
+
+from fmu_src.outputs import Staged
 
 from .compliance import FAIL, SKIP, _printable
 
@@ -68,16 +70,23 @@ def check_target(path: str | Path) -> None:
         raise ReportFileError(f"--junit {path}: the folder {path.parent} does not exist")
 
 
-def write_junit(reports, path: str | Path) -> None:
-    """Write the JUnit document of ``reports`` to ``path`` (checked by ``check_target``) through a temporary file
-    beside it, renamed over the target when complete."""
-    path = Path(path)
+@contextlib.contextmanager
+def junit_file(path: str | Path):
+    """The JUnit target ``path``, checked (``check_target``) and staged (``fmu_src.outputs.Staged``): yields
+    ``write(reports)``, whose report is renamed over ``path`` when the block ends without an exception.  Entered
+    before the checks run, so a file that cannot be created there is refused (``OutputError``) before any check;
+    a write the file system refuses raises ``WriteError`` naming the file; either way ``path`` is left as it was."""
     check_target(path)
-    tree = ElementTree.ElementTree(junit(reports))
-    ElementTree.indent(tree)
-    tmp = path.with_name(f".{path.name}.partial-{os.getpid()}")
-    try:
-        tree.write(tmp, encoding="utf-8", xml_declaration=True)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
+    with Staged(path, "JUnit file", file=True, force=True) as tmp:  # force: check_target vouched for an old one
+        def write(reports) -> None:
+            tree = ElementTree.ElementTree(junit(reports))
+            ElementTree.indent(tree)
+            tree.write(tmp, encoding="utf-8", xml_declaration=True)
+
+        yield write
+
+
+def write_junit(reports, path: str | Path) -> None:
+    """Write the JUnit document of ``reports`` to ``path`` (see ``junit_file``)."""
+    with junit_file(path) as write:
+        write(reports)

@@ -17,7 +17,10 @@ Exit status of ``design``, ``build`` and ``run``:
 ``sweep`` (a robustness campaign on Dask, ``orchestrator.sweep``) exits 0 when every case kept its constraints, 3
 when a case violated one, 1 when a case errored (before 3), 2 for a bad campaign file or option, 130/143 when
 stopped (the finished cases stay in the campaign folder; ``--resume`` continues).  ``check`` exits with the number
-of FMUs with problems.  Errors are one line on stderr.  Progress goes to stderr (none
+of FMUs with problems (at most 124), 2 for a bad argument or a JUnit file that may not be written (refused before
+any check), 125 when the checks ran but the file system refused to write the JUnit file (a full disk: never a
+count), 130/143 when stopped.  A write the file system refuses (a full disk) is exit 1 for the other commands, one
+line naming the output and the file.  Errors are one line on stderr.  Progress goes to stderr (none
 with ``--quiet``): the FMU build as one step ("building the FMUs into D/ ... done in 7.9 s"), then a bar with the
 simulated time, its rate (simulated seconds per wall-clock second) and the time left.
 
@@ -42,11 +45,16 @@ import warnings
 from pathlib import Path
 
 from fmu_src.design_document import DEFAULT_VARIANT, MPC_SOLVERS, VARIANTS
-from fmu_src.outputs import Interrupted, Staged, Stop
+from fmu_src.outputs import MARKER, Interrupted, OutputError, Staged, Stop, WriteError, check_apart, owns_folder
 
 from . import FMU_KINDS, MASTERS
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_VIOLATION = 0, 1, 2, 3
+#: ``check``: the checks ran (their results printed) but the JUnit file could not be written (a full disk); above
+#: every count of FMUs with problems, so that the two never mean the same, and below the signals' 128 + n
+EXIT_REPORT_UNWRITTEN = 125
+#: ``check``: the largest exit status that counts FMUs with problems
+MAX_CHECK_COUNT = 124
 #: the signals that stop a command cleanly; its exit status is then 128 + the signal number (130, 143)
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 BAR_FORMAT = ("{desc}: {percentage:3.0f}%|{bar}| t = {n:.1f}/{total:g} s [{elapsed}<{remaining}, "
@@ -186,19 +194,49 @@ def _parser() -> argparse.ArgumentParser:
 
 def _check(args) -> int:
     """``check``: the matrix of checks (``orchestrator.compliance``); exit status the number of FMUs with problems
-    (at most 255), 2 for a JUnit file that may not be written (refused before any check)."""
-    from .check_report import ReportFileError, check_target, write_junit
+    (at most ``MAX_CHECK_COUNT``), 2 for a JUnit file that may not be written (refused before any check),
+    ``EXIT_REPORT_UNWRITTEN`` when the file system refuses to write the JUnit file after the checks ran, 130/143 when
+    stopped by a signal (``_raise_on_signals``)."""
+    from .check_report import ReportFileError, junit_file
     from .compliance import check_fmus
 
     try:
-        if args.junit:
-            check_target(args.junit)
-        reports = check_fmus(args.fmus, hosts=args.hosts)
-        if args.junit:
-            write_junit(reports, args.junit)
-    except ReportFileError as exc:
+        with contextlib.ExitStack() as stack:
+            write = stack.enter_context(junit_file(args.junit)) if args.junit else None
+            reports = check_fmus(args.fmus, hosts=args.hosts)
+            if write is not None:
+                write(reports)
+    except (ReportFileError, OutputError) as exc:
         return _fail(EXIT_USAGE, str(exc))
-    return min(sum(bool(r.problems) for r in reports), 255)
+    except WriteError as exc:
+        return _fail(EXIT_REPORT_UNWRITTEN, str(exc))
+    except Interrupted as exc:
+        return _interrupted(exc.where, exc.signum)
+    return min(sum(bool(r.problems) for r in reports), MAX_CHECK_COUNT)
+
+
+@contextlib.contextmanager
+def _raise_on_signals(where: str):
+    """SIGINT and SIGTERM raise ``Interrupted(where, signum)`` in the main thread while the block runs (the first
+    one only; the previous handlers are restored after), for work that waits in child processes rather than
+    checking a ``Stop``: ``subprocess.run`` kills its child when interrupted, and the temporary folders are removed
+    as the exception unwinds."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    stop = Stop()
+
+    def handler(signum, frame):
+        if not stop.requested:
+            stop.request(signum)
+            raise Interrupted(where, signum)
+
+    previous = {sig: signal.signal(sig, handler) for sig in STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
 
 
 def _fail(code: int, message: str) -> int:
@@ -214,10 +252,20 @@ def _interrupted(where: str, signum: int) -> int:
     return 128 + signum
 
 
+#: the options whose value is a path, by their ``argparse`` destination
+PATH_OPTIONS = {"out": "--out", "out_dir": "--out-dir", "fmu_dir": "--fmu-dir", "cross_check": "--cross-check",
+                "junit": "--junit"}
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
+    for dest, option in PATH_OPTIONS.items():  # '' would otherwise mean the default, or the working directory
+        if getattr(args, dest, None) == "":
+            return _fail(EXIT_USAGE, f"{option}: the path is empty; give a file or folder name, or leave {option} "
+                                     "out (see --help for its default)")
     if args.command == "check":
-        return _check(args)
+        with _raise_on_signals("while checking the FMUs"):
+            return _check(args)
     with warnings.catch_warnings(), _stop_on_signals() as stop:
         if args.quiet:
             warnings.simplefilter("ignore")
@@ -246,6 +294,8 @@ def _dispatch(args, stop: Stop) -> int:
         if isinstance(exc, DesignError):
             return _fail(EXIT_USAGE, f"scenario not designable for this variant: {exc}")
         return _fail(EXIT_USAGE, str(exc))
+    except WriteError as exc:  # a full disk: its message names the output and the file
+        return _fail(EXIT_FAILURE, str(exc))
     except Exception as exc:  # FMU, solver, numpy or law errors, an unverified design
         if stop.requested:  # e.g. the compiler of an FMU build, stopped by the same Ctrl-C
             return _interrupted("", stop.signum)
@@ -256,7 +306,7 @@ def _target(args, sc, name: str = "") -> tuple[Path, Path | None]:
     """The output path the user chose (no root), or the default under ``results/`` (root ``results``)."""
     from .api import RESULTS, default_out
 
-    if args.out:
+    if args.out is not None:
         return Path(args.out), None
     return default_out(sc, args.variant) / name, RESULTS
 
@@ -268,7 +318,8 @@ def _design(args, stop: Stop) -> int:
 
     sc = resolve_scenario(args.scenario, args.mpc_solver)
     out, root = _target(args, sc, "design.json")
-    with Staged(out, "design file", root=root, file=True, force=args.force) as tmp:
+    # a folder is created on the way only for the default path: a typo in --out creates none
+    with Staged(out, "design file", root=root, file=True, force=args.force, parents=root is not None) as tmp:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             d = make_design(sc, args.variant, args.allow_unverified)
@@ -296,6 +347,8 @@ def _build(args, stop: Stop) -> int:
     if isinstance(args.out_dir, _DefaultFolder):
         args.out_dir = str(DEFAULT_FMU_DIRS[args.kind])
     sc = resolve_scenario(args.scenario, args.mpc_solver)
+    if args.cross_check:  # each folder is replaced as a whole: one inside the other would be lost
+        check_apart(args.out_dir, "FMU folder (--out-dir)", args.cross_check, "cross-check folder (--cross-check)")
     Staged(args.out_dir, "FMU folder").check()  # a refusal comes before the step line
     if args.cross_check:
         Staged(args.cross_check, "cross-check folder").check()
@@ -325,15 +378,17 @@ def _run(args, stop: Stop) -> int:
     if args.in_process and args.kind != "python":
         raise UsageError(f"--kind {args.kind} needs the FMUs: it cannot be combined with --in-process")
     out, root = _target(args, sc)
+    if not args.in_process:
+        from .cosim import DEFAULT_FMU_DIRS, packaging
+
+        args.fmu_dir = args.fmu_dir or str(DEFAULT_FMU_DIRS[args.kind])
+        check_apart(out, "results folder (--out)", args.fmu_dir, "FMU folder (--fmu-dir)")
     with Staged(out, "results folder", root=root) as folder:  # refused here, before the design and the run
         horizon(sc, args.stop_time, args.step)  # so is a bad --stop-time or --step, before any build
         if not args.in_process:
-            from .cosim import DEFAULT_FMU_DIRS, packaging
-
-            args.fmu_dir = args.fmu_dir or str(DEFAULT_FMU_DIRS[args.kind])
             package = packaging(args.kind)
             if not package.is_current(sc, args.variant, args.fmu_dir, args.allow_unverified):
-                Staged(args.fmu_dir, "FMU folder").check()
+                _check_rebuild(args.fmu_dir, sc.name, args.variant)
                 kind = " native" if args.kind == "native" else ""
                 with _step(args.quiet, f"building the{kind} FMUs into {args.fmu_dir}/ (missing or stale)"):
                     package.ensure_built(sc, args.variant, Path(args.fmu_dir),
@@ -362,6 +417,28 @@ def _run(args, stop: Stop) -> int:
         print(f"unicycle-cosim: constraint violated: {'; '.join(broken)}", file=sys.stderr)
         return EXIT_OK if args.allow_violations else EXIT_VIOLATION
     return EXIT_OK
+
+
+def _check_rebuild(fmu_dir: str, scenario: str, variant: str) -> None:
+    """Refuse (``OutputError``), before any work, an FMU folder that ``run`` would have to rebuild but may not
+    replace; for a folder of FMUs the tool did not write (e.g. copied there by hand) the message says why it would
+    rebuild them and how to run them instead."""
+    try:
+        Staged(fmu_dir, "FMU folder").check()
+    except OutputError:
+        folder = Path(fmu_dir)
+        if not (folder.is_dir() and not owns_folder(folder) and any(folder.glob("*.fmu"))):
+            raise
+        from fmu_src.fmi.package import STAMP
+
+        why = (f"their {STAMP} does not match" if (folder / STAMP).is_file() else f"there is no {STAMP} beside them")
+        raise OutputError(
+            f"FMU folder '{fmu_dir}' holds files unicycle-cosim did not write (no {MARKER} marker): FMUs it cannot "
+            f"use as they are, since run uses only FMUs whose {STAMP} (written beside them by unicycle-cosim build) "
+            f"shows they were built from these sources for scenario {scenario}, variant {variant}, and {why}; it "
+            "would rebuild them, but never over files it did not write; to run FMUs you built, copy them with the "
+            f"{STAMP} of their build folder, or give --fmu-dir a new or empty folder to build into; nothing was "
+            "written") from None
 
 
 def _sweep(args, stop: Stop) -> int:

@@ -61,6 +61,7 @@ def _strip_timing(doc: dict) -> dict:
 # ----------------------------------------------------------------------------------------------- design
 def test_design_in_process(tmp_path, capsys):
     out = tmp_path / "sub" / "d.json"
+    out.parent.mkdir()  # design --out creates no folder (issue 17)
     assert main(["design", "--variant", "paper", "--out", str(out)]) == EXIT_OK
     doc = json.loads(out.read_text())
     _check_design_doc(doc, "paper")

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from fmu_src.fmi.package import STAMP, build_all, ensure_built, fmu_digests, is_current
-from fmu_src.outputs import MARKER
+from fmu_src.outputs import MARKER, marker_text
 from fmu_src.scenario import Scenario
 from fmu_src.systems.write import FILES as SYSTEM_FILES
 from orchestrator import cli
@@ -343,7 +343,7 @@ def test_failure_while_writing_leaves_no_partial_results(capsys, built, tmp_path
     assert_no_results(out)
     # an existing results folder the tool wrote survives a failed rewrite untouched
     out.mkdir()
-    (out / MARKER).write_text("unicycle-cosim\n")
+    (out / MARKER).write_text(marker_text(["summary.json"]))  # as the tool writes it: listing its files
     (out / "summary.json").write_text("{}")
     code, _, _ = main(capsys, "run", "--stop-time", 2, "--fmu-dir", built, "--out", out, "--quiet")
     assert code == 1

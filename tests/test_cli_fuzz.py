@@ -70,7 +70,7 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from fmu_src.fmi import package
-from fmu_src.outputs import MARKER, MARKER_TEXT, TOOL
+from fmu_src.outputs import MARKER, TOOL, marker_text
 from fmu_src.scenario import Scenario
 from orchestrator import cli
 
@@ -128,7 +128,7 @@ USER_FILES = {
     "plain.txt": "a regular file: paths under it cannot be created\n",
     "user_dir/keep.txt": "a user's file inside a folder that may be passed as an output folder\n",
     "user_dir/sub/deep.txt": "deeper\n",
-    "tool_dir/" + MARKER: MARKER_TEXT,                      # a folder the tool wrote: it may replace it
+    "tool_dir/" + MARKER: marker_text(["summary.json"]),    # a folder the tool wrote: it may replace it
     "tool_dir/summary.json": '{"old": true}\n',
     "own.json": json.dumps({"written_by": TOOL, "variant": "corrected"}) + "\n",   # a design JSON the tool wrote
     "fmus/x.fmu": "a text file named like an FMU\n",
@@ -656,7 +656,7 @@ def test_design_fuzz(tmp_path, capsys):
     @given(design_case())
     @example(Case(["design", "--out", "user_dir/keep.txt", "--quiet"]))      # a user's file, no --force
     @example(Case(["design", "--out", "tool_dir"]))                          # a folder where a file is wanted
-    @example(Case(["design", "--scenario", "scen/no_room.toml", "--out", "fresh/d.json"]))  # refused after staging
+    @example(Case(["design", "--scenario", "scen/no_room.toml"]))  # refused after staging (results/... created)
     @example(Case(["design", "--out", "notes.txt", "--force", "--quiet"]))   # --force replaces the user's file
     def example_(case):
         fuzz_one(case, _real(tmp_path) / "ex", "in-process")

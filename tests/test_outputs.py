@@ -406,7 +406,8 @@ def test_design_out_replaces_its_own_file_and_with_force_a_users(tmp_path, capsy
 def test_design_out_impossible_is_exit_2_before_the_design(tmp_path, capsys, nothing_runs, case, rule):
     blocker = tmp_path / "blocker"
     blocker.write_text("x")
-    out = {"folder": tmp_path, "under-a-file": blocker / "d.json", "proc": "/proc/unicycle/d.json"}[case]
+    out = {"folder": tmp_path, "under-a-file": blocker / "d.json", "proc": "/proc/d.json"}[case]  # (issue 17: an
+    # existing folder, as design --out creates none)
     code, err = main(capsys, "design", "--out", out, "--quiet")
     assert code == EXIT_USAGE and rule in one_line(err) and f"design file '{out}'" in err
     assert snapshot(tmp_path) == {"blocker": b"x"}
@@ -451,16 +452,181 @@ def test_run_never_rebuilds_into_a_stale_folder_holding_a_users_fmu(tmp_path, ca
     assert snapshot(tmp_path) == {"fmus/UnicycleController.fmu": b"my own controller"}
 
 
+# ----------------------------------------------------------------------------------------------- issue 17: nothing lost
+def tool_folder(path: Path, *files: str) -> Path:
+    """A folder written by the tool (through ``Staged``, as every command writes) holding ``files``."""
+    with Staged(path, "folder") as tmp:
+        for name in files:
+            (tmp / name).parent.mkdir(parents=True, exist_ok=True)
+            (tmp / name).write_text(f"the tool's {name}\n")
+    return path
+
+
+def test_a_file_of_the_users_in_a_folder_the_tool_wrote_is_named_and_nothing_replaced(tmp_path):
+    target = tool_folder(tmp_path / "r", "summary.json", "sub/a.csv")
+    (target / "my-notes.txt").write_text("keep me\n")
+    (target / "sub" / "mine.csv").write_text("mine\n")
+    before = snapshot(tmp_path)
+    with pytest.raises(OutputError) as info:
+        with Staged(target, "results folder"):
+            raise AssertionError("entered")
+    assert str(info.value) == (f"results folder '{target}' holds '{target}/my-notes.txt', '{target}/sub/mine.csv', "
+                               "which unicycle-cosim did not write; replacing the folder would delete them, so it is "
+                               "not replaced: move them out of the folder, or choose another folder; nothing was "
+                               "written")
+    assert snapshot(tmp_path) == before
+    (target / "my-notes.txt").unlink()
+    (target / "sub" / "mine.csv").unlink()
+    with Staged(target, "results folder") as tmp:  # the tool's own files alone: replaced as before
+        (tmp / "new.txt").write_text("new")
+    assert snapshot(target).keys() == {"new.txt", MARKER}
+
+
+def test_outputs_written_into_a_folder_of_the_tools_are_its_own(tmp_path):
+    """A file or folder written into a folder the tool wrote is added to its list (the campaign folder's files,
+    the reproducers folder, a design JSON in a results folder): replacing the folder does not refuse them, while a
+    file of the user's inside such a subfolder is still found."""
+    target = tool_folder(tmp_path / "c", "campaign.toml")
+    with Staged(target / "cases.csv", "table", file=True, force=True) as tmp:
+        tmp.write_text("case\n0\n")
+    tool_folder(target / "reproducers", "case-0.toml")
+    Staged(target, "campaign folder").check()  # accepted: every entry is the tool's
+    (target / "reproducers" / "mine.toml").write_text("mine\n")
+    with pytest.raises(OutputError, match=rf"holds '{re.escape(str(target))}/reproducers/mine.toml', which"):
+        Staged(target, "campaign folder").check()
+
+
+def test_a_folder_of_an_earlier_version_without_a_list_is_refused_unless_empty(tmp_path):
+    old = tmp_path / "old"
+    old.mkdir()
+    (old / MARKER).write_text("unicycle-cosim\nThis folder was written by unicycle-cosim; its next run or build "
+                              "replaces it as a whole.\n")
+    Staged(old, "results folder").check()  # the marker alone: nothing to lose
+    (old / "summary.json").write_text("{}")
+    with pytest.raises(OutputError, match=r"was written by an earlier version of unicycle-cosim, which kept no "
+                                          r"list of the files it wrote.*remove or rename that folder once"):
+        Staged(old, "results folder").check()
+
+
+def test_run_out_refuses_a_results_folder_with_a_users_note(tmp_path, capsys):
+    out = tmp_path / "r"
+    assert main(capsys, "run", *SHORT, "--out", out)[0] == EXIT_OK
+    (out / "my-notes.txt").write_text("what I saw\n")
+    before = snapshot(tmp_path)
+    code, err = main(capsys, "run", *SHORT, "--out", out)
+    assert code == EXIT_USAGE
+    assert one_line(err).startswith(f"unicycle-cosim: error: results folder '{out}' holds '{out}/my-notes.txt', "
+                                    "which unicycle-cosim did not write"), err
+    assert snapshot(tmp_path) == before
+
+
+def test_build_out_dir_refuses_an_fmu_folder_with_a_users_note(tmp_path, capsys, nothing_runs):
+    fmus = tool_folder(tmp_path / "fmus", "UnicycleController.fmu", package.STAMP)
+    (fmus / "my-notes.txt").write_text("what I saw\n")
+    before = snapshot(tmp_path)
+    code, err = main(capsys, "build", "--out-dir", fmus, "--quiet")
+    assert code == EXIT_USAGE and f"FMU folder '{fmus}' holds '{fmus}/my-notes.txt', which" in one_line(err), err
+    assert snapshot(tmp_path) == before
+
+
+@pytest.mark.parametrize("resume", [False, True])
+def test_sweep_out_refuses_a_campaign_folder_with_a_users_note(tmp_path, capsys, monkeypatch, resume):
+    from orchestrator import sweep
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError("the cluster started before the folder was checked")
+
+    monkeypatch.setattr(sweep, "cluster", forbidden)
+    out = tool_folder(tmp_path / "c", "campaign.toml", "cases.csv")
+    (out / "my-notes.txt").write_text("what I saw\n")
+    before = snapshot(tmp_path)
+    code, err = main(capsys, "sweep", "default", "--cases", "2", "--out", out, "--quiet", *(["--resume"] * resume))
+    assert code == EXIT_USAGE and f"campaign folder '{out}' holds '{out}/my-notes.txt', which" in one_line(err), err
+    assert snapshot(tmp_path) == before
+
+
+@pytest.mark.parametrize("out_dir, cross_check", [("D", "D"), ("D", "D/cc"), ("D/fmus", "D")])
+def test_build_refuses_overlapping_out_dir_and_cross_check(tmp_path, capsys, nothing_runs, out_dir, cross_check):
+    tool_folder(tmp_path / "D", "UnicycleController.fmu")  # FMUs of an earlier build: the cross-check must not eat them
+    before = snapshot(tmp_path)
+    out_dir, cross_check = tmp_path / out_dir, tmp_path / cross_check
+    code, err = main(capsys, "build", "--out-dir", out_dir, "--cross-check", cross_check, "--quiet")
+    assert code == EXIT_USAGE
+    line = one_line(err)
+    assert f"FMU folder (--out-dir) '{out_dir}' and the cross-check folder (--cross-check) '{cross_check}'" in line
+    assert line.endswith("each is replaced as a whole, so writing one would delete the other: give two separate "
+                         "folders; nothing was written")
+    assert snapshot(tmp_path) == before
+
+
+@pytest.mark.parametrize("out, fmu_dir", [("D", "D"), ("D/res", "D"), ("D", "D/fmus"), ("build", None)])
+def test_run_refuses_overlapping_out_and_fmu_dir(tmp_path, capsys, monkeypatch, nothing_runs, out, fmu_dir):
+    """Also with the default --fmu-dir (build/fmus) inside --out."""
+    monkeypatch.chdir(tmp_path)
+    tool_folder(tmp_path / "D", "UnicycleController.fmu")
+    tool_folder(tmp_path / "build" / "fmus", "UnicycleController.fmu")
+    before = snapshot(tmp_path)
+    code, err = main(capsys, "run", "--stop-time", "0.2", "--quiet", "--out", out,
+                     *(["--fmu-dir", fmu_dir] if fmu_dir else []))
+    assert code == EXIT_USAGE
+    line = one_line(err)
+    assert f"the results folder (--out) '{out}' and the FMU folder (--fmu-dir) '{fmu_dir or 'build/fmus'}'" in line
+    assert snapshot(tmp_path) == before
+
+
+def test_run_explains_why_it_does_not_use_fmus_copied_by_hand(tmp_path, capsys, nothing_runs, product_fmu_dir):
+    """Valid FMUs copied into a folder without the build stamp: the message says that run would rebuild them,
+    why, and how to run FMUs one built; copied with their build stamp, they are used as they are."""
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    for fmu in package.fmu_paths(product_fmu_dir).values():
+        (mine / fmu.name).write_bytes(fmu.read_bytes())
+    before = snapshot(tmp_path)
+    code, err = main(capsys, "run", "--stop-time", "0.2", "--quiet", "--fmu-dir", mine, "--out", tmp_path / "r")
+    assert code == EXIT_USAGE
+    line = one_line(err)
+    for said in (f"FMU folder '{mine}' holds files unicycle-cosim did not write", "there is no build-stamp.json beside "
+                 "them", "scenario paper, variant corrected", "it would rebuild them, but never over files it did not "
+                 "write", "copy them with the build-stamp.json of their build folder"):
+        assert said in line, line
+    assert snapshot(tmp_path) == before
+    (mine / package.STAMP).write_bytes((product_fmu_dir / package.STAMP).read_bytes())
+    assert package.is_current(Scenario.preset("paper"), "corrected", mine)  # as the message says: used as they are
+
+
+def test_design_out_creates_no_folder_for_a_typo(tmp_path, capsys, nothing_runs):
+    out = tmp_path / "nonexistent" / "a" / "b" / "design.json"
+    code, err = main(capsys, "design", "--out", out, "--quiet")
+    assert code == EXIT_USAGE
+    assert one_line(err) == (f"unicycle-cosim: error: design file '{out}' cannot be written: its folder "
+                             f"'{out.parent}' does not exist (no folder is created for it: create it first, or "
+                             "correct the path); nothing was written")
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("argv", [["design", "--out", ""], ["run", *SHORT, "--out", ""],
+                                  ["build", "--out-dir", ""], ["run", "--fmu-dir", ""],
+                                  ["build", "--cross-check", ""], ["check", "x.fmu", "--junit", ""]])
+def test_an_empty_path_is_refused_not_taken_for_the_default(tmp_path, capsys, monkeypatch, nothing_runs, argv):
+    monkeypatch.chdir(tmp_path)
+    code, err = main(capsys, *argv)
+    option = argv[argv.index("") - 1]
+    assert code == EXIT_USAGE
+    assert one_line(err) == (f"unicycle-cosim: error: {option}: the path is empty; give a file or folder name, or "
+                             f"leave {option} out (see --help for its default)")
+    assert list(tmp_path.iterdir()) == []
+
+
 # ----------------------------------------------------------------------------------------------- umask
 @pytest.mark.parametrize("umask", [0o022, 0o077])
 def test_every_folder_and_file_written_follows_the_umask(tmp_path, capsys, umask):
-    """design --out, build --out-dir (a real build), run with the FMUs and run --in-process, into folders created
-    on the way: folders 0777 and files 0666 less the umask (tempfile's 0700/0600 would fail with umask 022, fixed
+    """build --out-dir (a real build), design --out (into the folder the build created: a typo in --out creates no
+    folder), run with the FMUs and run --in-process, into folders created on the way: folders 0777 and files 0666 less the umask (tempfile's 0700/0600 would fail with umask 022, fixed
     modes with 077), and no staging or scratch folder left."""
     old = os.umask(umask)
     try:
-        assert main(capsys, "design", "--out", tmp_path / "d" / "design.json", "--quiet")[0] == EXIT_OK
         assert main(capsys, "build", "--out-dir", tmp_path / "b" / "fmus", "--quiet")[0] == EXIT_OK
+        assert main(capsys, "design", "--out", tmp_path / "b" / "design.json", "--quiet")[0] == EXIT_OK
         assert main(capsys, "run", "--stop-time", "0.2", "--quiet", "--fmu-dir", tmp_path / "b" / "fmus",
                     "--out", tmp_path / "r" / "fmpy")[0] == EXIT_OK
         assert main(capsys, "run", *SHORT, "--out", tmp_path / "r" / "in-process")[0] == EXIT_OK
