@@ -111,7 +111,7 @@ def _interval(path: str, value) -> tuple[float, float]:
         raise ScenarioError(f"{path}: expected [lower, upper], got {_show(value)}")
     lo, hi = (_number(f"{path}[{i}]", v) for i, v in enumerate(value))
     if not lo < hi:
-        raise ScenarioError(f"{path}: the set is empty or inverted (lower {lo:g} must be < upper {hi:g})")
+        raise ScenarioError(f"{path}: the set is empty or inverted (lower {exact(lo)} must be < upper {exact(hi)})")
     return (lo, hi)
 
 
@@ -126,6 +126,14 @@ def _check_keys(path: str, data: dict, schema: dict) -> None:
         raise ScenarioError(f"{where}: missing key(s) {', '.join(missing)}")
 
 
+def exact(x: float) -> str:
+    """``x`` at full precision in its shortest form (the float's ``repr``, without a trailing ``.0``: 40, 40.00001,
+    1e-07), for messages about a value: one rounded for display could contradict the rule the message states
+    ("40 s is not a whole number of steps ... use stop_time = 40")."""
+    text = repr(float(x))
+    return text[:-2] if text.endswith(".0") else text
+
+
 def _check_name(name) -> str:
     """The scenario name: 1 to MAX_NAME_LENGTH letters, digits, '-', '_', '.'; not '.' or '..' (it names a folder)."""
     if not isinstance(name, str) or len(name) > MAX_NAME_LENGTH or not _NAME.fullmatch(name) or name in (".", ".."):
@@ -138,14 +146,16 @@ def _check_steps(stop_time: float, step_size: float) -> None:
     """stop_time is a whole number of steps, at most MAX_SAMPLES of them."""
     steps = stop_time / step_size
     if steps > MAX_SAMPLES:
-        raise ScenarioError(f"stop_time: stop_time / step_size = {steps:.4g} steps exceeds the limit of {MAX_SAMPLES} "
-                            f"(MAX_SAMPLES)")
+        raise ScenarioError(f"stop_time: stop_time / step_size = {exact(steps)} steps exceeds the limit of "
+                            f"{MAX_SAMPLES} (MAX_SAMPLES)")
     n = round(steps)
     if abs(steps - n) > 1e-6:
         lo, hi = math.floor(steps), math.ceil(steps)
-        raise ScenarioError(f"stop_time: {stop_time:g} s is not a whole number of steps of step_size = {step_size:g} s "
-                            f"({steps:.6g} steps); use stop_time = {lo * step_size:.12g} or {hi * step_size:.12g} s, or "
-                            f"step_size = {stop_time / lo:.12g} or {stop_time / hi:.12g} s")
+        # the count with as many digits as it takes not to look whole (40000.01, not 40000)
+        count = next((c for p in range(6, 17) if float(c := f"{steps:.{p}g}") != round(float(c))), exact(steps))
+        raise ScenarioError(f"stop_time: {exact(stop_time)} s is not a whole number of steps of step_size = "
+                            f"{exact(step_size)} s ({count} steps); use stop_time = {lo * step_size:.12g} or "
+                            f"{hi * step_size:.12g} s, or step_size = {stop_time / lo:.12g} or {stop_time / hi:.12g} s")
 
 
 def _perturbation(field: str, table, d_max: float, stop_time: float) -> Perturbation:
@@ -178,7 +188,7 @@ def _perturbation(field: str, table, d_max: float, stop_time: float) -> Perturba
         finite = False
     if not finite:
         raise ScenarioError(f"{field}: must be finite at every t in [0, stop_time] but cannot be evaluated at "
-                            f"t = {stop_time:g} s (its frequency * t or t / hold overflows)")
+                            f"t = {exact(stop_time)} s (its frequency * t or t / hold overflows)")
     return profile
 
 
@@ -317,11 +327,11 @@ class Scenario:
         stop_time = _number("stop_time", data["stop_time"])
         step_size = _number("step_size", data["step_size"])
         if stop_time <= 0:
-            raise ScenarioError(f"stop_time: must be > 0, got {stop_time:g}")
+            raise ScenarioError(f"stop_time: must be > 0, got {exact(stop_time)}")
         if step_size <= 0:
-            raise ScenarioError(f"step_size: must be > 0, got {step_size:g}")
+            raise ScenarioError(f"step_size: must be > 0, got {exact(step_size)}")
         if step_size > stop_time:
-            raise ScenarioError(f"step_size: must not exceed stop_time ({stop_time:g}), got {step_size:g}")
+            raise ScenarioError(f"step_size: must not exceed stop_time ({exact(stop_time)}), got {exact(step_size)}")
         _check_steps(stop_time, step_size)
 
         ws, act = data["workspace"], data["actuators"]
@@ -334,7 +344,7 @@ class Scenario:
         pert = data["perturbations"]
         d_max = _number("perturbations.d_max", pert["d_max"])
         if not 0.0 < d_max < 1.0:
-            raise ScenarioError(f"perturbations.d_max: must satisfy 0 < d_max < 1, got {d_max:g}")
+            raise ScenarioError(f"perturbations.d_max: must satisfy 0 < d_max < 1, got {exact(d_max)}")
         profiles = [_perturbation(f"perturbations.{key}", pert[key], d_max, stop_time) for key in ("d1", "d2")]
 
         try:
@@ -348,23 +358,24 @@ class Scenario:
             elif key not in ("kind", "periodic"):
                 _number(f"reference.{key}", value)
         if reference.end_time < stop_time:
-            raise ScenarioError(f"reference: the waypoint table ends at t = {reference.end_time:g} s, before stop_time "
-                                f"= {stop_time:g} s; add waypoints up to stop_time, or end the path on its first "
-                                f"waypoint and set reference.periodic = true")
+            raise ScenarioError(f"reference: the waypoint table ends at t = {exact(reference.end_time)} s, before "
+                                f"stop_time = {exact(stop_time)} s; add waypoints up to stop_time, or end the path on "
+                                f"its first waypoint and set reference.periodic = true")
 
         ini = data["initial"]
         if not isinstance(ini["pose"], list) or len(ini["pose"]) != 3:
             raise ScenarioError(f"initial.pose: expected [x0, y0, theta0], got {_show(ini['pose'])}")
         pose0 = tuple(_number(f"initial.pose[{i}]", p) for i, p in enumerate(ini["pose"]))
         if not (x_set[0] <= pose0[0] <= x_set[1] and y_set[0] <= pose0[1] <= y_set[1]):
-            raise ScenarioError(f"initial.pose: (x0, y0) = ({pose0[0]:g}, {pose0[1]:g}) lies outside the workspace")
+            raise ScenarioError(f"initial.pose: (x0, y0) = ({exact(pose0[0])}, {exact(pose0[1])}) lies outside the "
+                                "workspace")
         half_width = _number("initial.interval_half_width", ini["interval_half_width"])
         if half_width < 0:
-            raise ScenarioError(f"initial.interval_half_width: must be >= 0, got {half_width:g}")
+            raise ScenarioError(f"initial.interval_half_width: must be >= 0, got {exact(half_width)}")
 
         gamma = _number("ismc.gamma", data["ismc"]["gamma"])
         if gamma <= 0:
-            raise ScenarioError(f"ismc.gamma: must be > 0 (Lemma 1), got {gamma:g}")
+            raise ScenarioError(f"ismc.gamma: must be > 0 (Lemma 1), got {exact(gamma)}")
 
         mpc = data["mpc"]
         horizon = _number("mpc.horizon", mpc["horizon"], integer=True)
@@ -373,14 +384,15 @@ class Scenario:
         pred_step = _number("mpc.prediction_step", mpc["prediction_step"])
         app_time = _number("mpc.application_time", mpc["application_time"])
         if pred_step <= 0:
-            raise ScenarioError(f"mpc.prediction_step: must be > 0, got {pred_step:g}")
+            raise ScenarioError(f"mpc.prediction_step: must be > 0, got {exact(pred_step)}")
         if app_time <= 0:
-            raise ScenarioError(f"mpc.application_time: h must be > 0, got {app_time:g}")
+            raise ScenarioError(f"mpc.application_time: h must be > 0, got {exact(app_time)}")
         if app_time >= horizon * pred_step:
             raise ScenarioError(f"mpc.application_time: h must lie in (0, T) with T = N * prediction_step "
-                                f"= {horizon * pred_step:g}, got {app_time:g}")
+                                f"= {exact(horizon * pred_step)}, got {exact(app_time)}")
         if app_time < step_size:
-            raise ScenarioError(f"mpc.application_time: h must be >= step_size ({step_size:g}), got {app_time:g}")
+            raise ScenarioError(f"mpc.application_time: h must be >= step_size ({exact(step_size)}), got "
+                                f"{exact(app_time)}")
         weights = {}
         for key, size in (("W0", 6), ("W1", 6), ("W2", 2)):
             w = mpc[key]
@@ -401,27 +413,29 @@ class Scenario:
         time_budget = _number("mpc.time_budget", mpc.get("time_budget", _OPTIONAL["mpc.time_budget"]))
         if not 0.0 <= time_budget <= MAX_TIME_BUDGET:
             raise ScenarioError(f"mpc.time_budget: a fraction of h in [0, {MAX_TIME_BUDGET:g}] (0 = no budget), got "
-                                f"{time_budget:g}")
+                                f"{exact(time_budget)}")
 
         epsilon = _number("switching.epsilon", data["switching"]["epsilon"])
         if epsilon <= 0:
-            raise ScenarioError(f"switching.epsilon: must be > 0, eq. (22), got {epsilon:g}")
+            raise ScenarioError(f"switching.epsilon: must be > 0, eq. (22), got {exact(epsilon)}")
 
         bounds = reference.bounds(stop_time, bounds_grid_step(stop_time, step_size))
         if not bounds["v_d_min"] > 1e-6 * bounds["v_d_max"]:
             raise ScenarioError(f"reference: v_d must be > 0 everywhere on [0, stop_time] (above 1e-6 v_d,max); it reaches "
-                                f"{bounds['v_d_min']:g} at t = {bounds['t_v_d_min']:g} s")
+                                f"{exact(bounds['v_d_min'])} at t = {exact(bounds['t_v_d_min'])} s")
         if not bounds["v_d_max"] <= min(-v_set[0], v_set[1]):
-            raise ScenarioError(f"reference: v_d reaches {bounds['v_d_max']:g}, outside actuators.v")
+            raise ScenarioError(f"reference: v_d reaches {exact(bounds['v_d_max'])}, outside actuators.v")
         if not bounds["omega_d_max"] <= min(-w_set[0], w_set[1]):
-            raise ScenarioError(f"reference: |w_d| reaches {bounds['omega_d_max']:g}, outside actuators.omega")
+            raise ScenarioError(f"reference: |w_d| reaches {exact(bounds['omega_d_max'])}, outside actuators.omega")
         x_max, y_max = min(-x_set[0], x_set[1]), min(-y_set[0], y_set[1])
         if not (bounds["x_d_abs_max"] <= x_max and bounds["y_d_abs_max"] <= y_max):
             outside = [(t, x, y) for t, x, y in zip(*(data["reference"].get(c, ()) for c in "txy"))
                        if not (abs(x) <= x_max and abs(y) <= y_max)]
-            where = (f": the waypoint at t = {outside[0][0]:g} s, ({outside[0][1]:g}, {outside[0][2]:g}), lies outside"
-                     if outside else f": max |x_d| = {bounds['x_d_abs_max']:.6g} (|x| <= {x_max:g} allowed), max "
-                     f"|y_d| = {bounds['y_d_abs_max']:.6g} (|y| <= {y_max:g} allowed)")
+            where = (f": the waypoint at t = {exact(outside[0][0])} s, ({exact(outside[0][1])}, "
+                     f"{exact(outside[0][2])}), lies outside"
+                     if outside else f": max |x_d| = {bounds['x_d_abs_max']:.6g} (|x| <= {exact(x_max)} allowed), "
+                     "max "
+                     f"|y_d| = {bounds['y_d_abs_max']:.6g} (|y| <= {exact(y_max)} allowed)")
             raise ScenarioError(f"reference: the trajectory leaves the workspace (Section III assumes it stays "
                                 f"inside){where}")
 
@@ -461,8 +475,11 @@ class Scenario:
     @classmethod
     def load(cls, name_or_path: str | Path) -> "Scenario":
         """A path to a TOML file if ``name_or_path`` ends in .toml, contains a '/' or exists (a directory is an
-        error naming it), else a preset name."""
+        error naming it), else a preset name; an empty one is an error (not the working directory)."""
         text = str(name_or_path)
+        if not text:  # Path('') is the working directory
+            raise ScenarioError(f"the scenario is empty (''); give a preset ({', '.join(preset_names())}) or a "
+                                "scenario TOML file")
         try:
             is_path = text.endswith(".toml") or "/" in text or Path(text).exists()
         except (OSError, ValueError):  # not even a valid file name: let from_toml report it

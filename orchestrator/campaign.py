@@ -33,7 +33,7 @@ import numpy as np
 
 from fmu_src.design_document import VARIANTS
 from fmu_src.reference import reference_from_dict
-from fmu_src.scenario import MAX_FILE_BYTES, Scenario, ScenarioError, read_waypoints
+from fmu_src.scenario import MAX_FILE_BYTES, Scenario, ScenarioError, exact, read_waypoints
 
 from .summary import SETTLING_THRESHOLDS
 
@@ -91,7 +91,8 @@ class Range:
                 raise CampaignError(f"{path}: expected a number or [lower, upper], got a list of {len(value)}")
             lo, hi = (_number(f"{path}[{i}]", v) for i, v in enumerate(value))
             if not lo < hi:
-                raise CampaignError(f"{path}: the range is empty or inverted (lower {lo:g} must be < upper {hi:g}; "
+                raise CampaignError(f"{path}: the range is empty or inverted (lower {exact(lo)} must be < upper "
+                                    f"{exact(hi)}; "
                                     "give a number for a fixed value)")
             return cls(lo, hi)
         x = _number(path, value)
@@ -102,7 +103,8 @@ class Range:
 
     def within(self, path: str, lo: float, hi: float, rule: str) -> None:
         if self.low < lo or self.high > hi:
-            raise CampaignError(f"{path}: must lie in [{lo:g}, {hi:g}] ({rule}), got [{self.low:g}, {self.high:g}]")
+            raise CampaignError(f"{path}: must lie in [{exact(lo)}, {exact(hi)}] ({rule}), got [{exact(self.low)}, "
+                                f"{exact(self.high)}]")
 
     def to_toml(self):
         return self.low if self.low == self.high else [self.low, self.high]
@@ -179,7 +181,7 @@ class Campaign:
             raise CampaignError(f"stop_time: {exc}") from None
         timeout = _number("case_timeout", data.get("case_timeout", 600.0))
         if not timeout > 0:
-            raise CampaignError(f"case_timeout: must be > 0 [s], got {timeout:g}")
+            raise CampaignError(f"case_timeout: must be > 0 [s], got {exact(timeout)}")
         criteria = _criteria(data.get("criteria", {}))
         initial = _initial(data.get("initial", {}), base)
         perturbations = _perturbations(data.get("perturbations", {}), base.d_max)
@@ -349,9 +351,9 @@ def _criteria(table) -> tuple[tuple[float, float], ...]:
         thr, by = _number(f"{path}.threshold", row["threshold"]), _number(f"{path}.by", row["by"])
         if thr not in SETTLING_THRESHOLDS:
             raise CampaignError(f"{path}.threshold: must be one of the summary's settling thresholds "
-                                f"{', '.join(f'{t:g}' for t in SETTLING_THRESHOLDS)}, got {thr:g}")
+                                f"{', '.join(f'{t:g}' for t in SETTLING_THRESHOLDS)}, got {exact(thr)}")
         if not by > 0:
-            raise CampaignError(f"{path}.by: must be > 0 [s], got {by:g}")
+            raise CampaignError(f"{path}.by: must be > 0 [s], got {exact(by)}")
         out.append((thr, by))
     if len({thr for thr, _ in out}) != len(out):
         raise CampaignError("criteria.settling: each threshold at most once")
@@ -373,7 +375,7 @@ def _perturbations(table, d_max: float) -> dict:
     if not table:
         raise CampaignError(f"perturbations: give at least one of {', '.join(PERTURBATION_KINDS)}")
     out = {}
-    rule = f"|d_i| <= d_max = {d_max:g}"
+    rule = f"|d_i| <= d_max = {exact(d_max)}"
     for kind, keys in PERTURBATION_KINDS.items():
         if kind not in table:
             continue
@@ -389,14 +391,15 @@ def _perturbations(table, d_max: float) -> dict:
             room = d_max - max(abs(t["offset"].low), abs(t["offset"].high))
             t["amplitude"].within(f"{path}.amplitude", 0.0, math.inf, "an amplitude")
             if t["amplitude"].low > room:
-                raise CampaignError(f"{path}.amplitude: its lower end {t['amplitude'].low:g} exceeds d_max - |offset| "
-                                    f"= {room:g} at the ends of the offset range ({rule}); each case draws its "
+                raise CampaignError(f"{path}.amplitude: its lower end {exact(t['amplitude'].low)} exceeds d_max - "
+                                    f"|offset| "
+                                    f"= {exact(room)} at the ends of the offset range ({rule}); each case draws its "
                                     "amplitude up to d_max - |offset|")
             t["frequency"].within(f"{path}.frequency", 0.0, 1e3, "[rad/s]")
         else:
             t["range"].within(f"{path}.range", -d_max, d_max, rule)
             if not t["hold"].low > 0:
-                raise CampaignError(f"{path}.hold: must be > 0 [s], got {t['hold'].low:g}")
+                raise CampaignError(f"{path}.hold: must be > 0 [s], got {exact(t['hold'].low)}")
         out[kind] = t
     return out
 
@@ -431,13 +434,14 @@ def _table_kind(raw: dict, base: Scenario, folder: Path | None) -> dict:
                        ("scale", "time_scale")))
     for k in ("scale", "time_scale"):
         if not out[k].low > 0:
-            raise CampaignError(f"{path}.{k}: must be > 0, got {out[k].low:g}")
+            raise CampaignError(f"{path}.{k}: must be > 0, got {exact(out[k].low)}")
     for scale in (out["scale"].low, out["scale"].high):
         for time_scale in (out["time_scale"].low, out["time_scale"].high):
             try:
                 base.replace(reference=_scaled_table(out, scale, time_scale))
             except ScenarioError as exc:
-                raise CampaignError(f"{path}: at scale = {scale:g}, time_scale = {time_scale:g}: {exc}") from None
+                raise CampaignError(f"{path}: at scale = {exact(scale)}, time_scale = {exact(time_scale)}: "
+                                    f"{exc}") from None
     return out
 
 
@@ -465,7 +469,7 @@ def _reference(table, base: Scenario, folder: Path | None = None) -> dict:
             for k in ("ax", "ay"):
                 t[k].within(f"{path}.{k}", 0.0, 1e9, "an amplitude >= 0")
             if not t["wx"].low > 0:
-                raise CampaignError(f"{path}.wx: must be > 0 [rad/s], got {t['wx'].low:g}")
+                raise CampaignError(f"{path}.wx: must be > 0 [rad/s], got {exact(t['wx'].low)}")
             reach = {"x": t["ax"].high + max(abs(t["cx"].low), abs(t["cx"].high)),
                      "y": t["ay"].high + max(abs(t["cy"].low), abs(t["cy"].high))}
         else:
@@ -476,13 +480,14 @@ def _reference(table, base: Scenario, folder: Path | None = None) -> dict:
             t = _ranges(path, raw, keys, required=("radius", "speed"))
             for k in ("radius", "speed"):
                 if not t[k].low > 0:
-                    raise CampaignError(f"{path}.{k}: must be > 0 so that v_d > 0, got {t[k].low:g}")
+                    raise CampaignError(f"{path}.{k}: must be > 0 so that v_d > 0, got {exact(t[k].low)}")
             t["direction"] = direction
             reach = {"x": t["radius"].high + max(abs(t["cx"].low), abs(t["cx"].high)),
                      "y": t["radius"].high + max(abs(t["cy"].low), abs(t["cy"].high))}
         if not (reach["x"] < half_x and reach["y"] < half_y):
-            raise CampaignError(f"{path}: the reference can reach |x_d| = {reach['x']:g}, |y_d| = {reach['y']:g}, "
-                                f"which does not fit inside the workspace (|x| < {half_x:g}, |y| < {half_y:g})")
+            raise CampaignError(f"{path}: the reference can reach |x_d| = {exact(reach['x'])}, |y_d| = "
+                                f"{exact(reach['y'])}, which does not fit inside the workspace (|x| < {exact(half_x)}, "
+                                f"|y| < {exact(half_y)})")
         out[kind] = t
     return out
 
@@ -492,8 +497,11 @@ def _read(path: Path) -> dict:
     try:
         if path.is_dir():
             raise CampaignError(f"{path}: is a directory, not a campaign file")
-        if not path.is_file():
+        if not path.exists():
             raise CampaignError(f"campaign file not found: {path}")
+        if not path.is_file():  # never opened: reading a FIFO would wait for a writer
+            raise CampaignError(f"{path}: is not a regular file (a FIFO, socket or device), so it cannot be a "
+                                "campaign file")
         with path.open("rb") as f:
             raw = f.read(MAX_FILE_BYTES + 1)
     except CampaignError:
@@ -523,6 +531,9 @@ def load(name_or_path: str | Path) -> Campaign:
     """A campaign shipped with the package (``default``) or a campaign TOML file (a path ending in .toml, holding
     a '/' or existing); a scenario file it names is read relative to the campaign file's folder."""
     text = str(name_or_path)
+    if not text:  # Path('') is the working directory
+        raise CampaignError(f"the campaign is empty (''); give a campaign TOML file or one of "
+                            f"{', '.join(preset_names())}")
     if not (text.endswith(".toml") or "/" in text or Path(text).exists()):
         if text not in preset_names():
             raise CampaignError(f"unknown campaign {text!r:.60}; give a campaign TOML file or one of "

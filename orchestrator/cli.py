@@ -24,8 +24,10 @@ line naming the output and the file.  Errors are one line on stderr.  Progress g
 with ``--quiet``): the FMU build as one step ("building the FMUs into D/ ... done in 7.9 s"), then a bar with the
 simulated time, its rate (simulated seconds per wall-clock second) and the time left.
 
-Start-up: this module imports only the standard library and numpy; each sub-command imports what it needs
-(cvxpy, casadi, scipy, matplotlib, fmpy) once the arguments are parsed, so ``--help`` and argument errors are fast.
+Start-up: this module imports only the standard library; ``main`` installs the signal handlers before anything
+else, then the parser imports numpy (and nothing heavy), and each sub-command imports what it needs (cvxpy, casadi,
+scipy, matplotlib, fmpy, distributed) once the arguments are parsed, so ``--help`` and argument errors are fast and
+a Ctrl-C during any of these imports is honoured like one during the work.
 
 Outputs (``run --out``, default ``results/<scenario>-<variant>``; ``build --out-dir`` and the FMUs ``run
 --fmu-dir`` rebuilds; ``design --out``) are written through ``fmu_src.outputs.Staged``: staged beside the target and
@@ -39,12 +41,12 @@ import argparse
 import contextlib
 import signal
 import sys
+import textwrap
 import threading
 import time
 import warnings
 from pathlib import Path
 
-from fmu_src.design_document import DEFAULT_VARIANT, MPC_SOLVERS, VARIANTS
 from fmu_src.outputs import MARKER, Interrupted, OutputError, Staged, Stop, WriteError, check_apart, owns_folder
 
 from . import FMU_KINDS, MASTERS
@@ -124,11 +126,33 @@ def _simulation_bar(quiet: bool, desc: str):
             bar.close()
 
 
-def _add_common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scenario", default="paper", help="preset name or TOML file (default: paper)")
-    p.add_argument("--variant", default=DEFAULT_VARIANT, choices=VARIANTS, help="controller variant")
-    p.add_argument("--mpc-solver", choices=MPC_SOLVERS, help="the MPC's NLP solver, overriding the scenario's "
-                   "[mpc] solver")
+#: the exit status lines of ``design``, ``build`` and ``run`` in their ``--help``
+_EXIT_STATUS = """exit status:
+  0      ok{ok}
+  1      a failure: an FMU, solver or law error, a design whose LMI check failed (see --allow-unverified), a
+         write the file system refused (a full disk; the line names the file){one}
+  2      the user's input: a bad argument, scenario or output path (refused before any work, in one line)
+{three}  130    stopped by SIGINT (Ctrl-C), 143 by SIGTERM: the previous outputs are left as they were"""
+
+
+def _wrap(text: str) -> str:
+    """A sub-command's description, wrapped (its ``--help`` keeps the layout of the exit statuses as written)."""
+    return textwrap.fill(text, 110)
+
+
+def _epilog(status: str, examples: list[str]) -> str:
+    """The end of a sub-command's ``--help``: its exit statuses and examples."""
+    return status + "\n\nexamples:\n" + "\n".join(f"  unicycle-cosim {e}" for e in examples)
+
+
+def _add_common(p: argparse.ArgumentParser, scenarios: list[str], variants, default_variant: str,
+                solvers) -> None:
+    p.add_argument("--scenario", default="paper",
+                   help=f"a preset ({', '.join(scenarios)}) or a scenario TOML file (default: %(default)s)")
+    p.add_argument("--variant", default=default_variant, choices=variants,
+                   help="controller variant (default: %(default)s)")
+    p.add_argument("--mpc-solver", choices=solvers, help="the MPC's NLP solver (default: the scenario's [mpc] "
+                                                         "solver, ipopt in the presets)")
     p.add_argument("--quiet", action="store_true", help="no progress, no text summary")
     p.add_argument("--allow-unverified", action="store_true",
                    help="use a design whose a-posteriori LMI check failed (recorded in the design JSON)")
@@ -140,59 +164,129 @@ class _DefaultFolder(str):
 
 
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="unicycle-cosim", description=__doc__.splitlines()[0])
+    """The command line's parser; each sub-command's ``--help`` gives every option's default, the presets, the exit
+    statuses and examples.  Imported here, not at the top, so that the signal handlers ``main`` installs first are
+    in place for these imports too (numpy; nothing heavy)."""
+    from fmu_src.design_document import DEFAULT_VARIANT, MPC_SOLVERS, VARIANTS
+    from fmu_src.scenario import preset_names as scenario_presets
+
+    from .campaign import preset_names as campaign_presets
+
+    scenarios = scenario_presets()
+    common = (scenarios, VARIANTS, DEFAULT_VARIANT, MPC_SOLVERS)
+    raw = argparse.RawDescriptionHelpFormatter
+    ap = argparse.ArgumentParser(prog="unicycle-cosim", description=__doc__.splitlines()[0],
+                                 epilog="Each command's --help gives its options, their defaults, its exit statuses "
+                                        "and examples.")
     sub = ap.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("design", help="run the offline design and write the design JSON")
-    _add_common(p)
-    p.add_argument("--out", help="JSON file (default: results/<scenario>-<variant>/design.json)")
+    p = sub.add_parser("design", help="run the offline design and write the design JSON", formatter_class=raw,
+                       description=_wrap("The offline design (polytope, Lemma 1, LMIs) of one variant for one "
+                                         "scenario, written as a design JSON."),
+                       epilog=_epilog(_EXIT_STATUS.format(ok="", one="", three=""),
+                                      ["design", "design --variant paper --out paper-design.json",
+                                       "design --scenario lap --mpc-solver sqp"]))
+    _add_common(p, *common)
+    p.add_argument("--out", help="JSON file, in an existing folder (default: results/<scenario>-<variant>/"
+                                 "design.json)")
     p.add_argument("--force", action="store_true", help="replace an existing file that is not a design JSON "
                                                           "written by unicycle-cosim")
 
-    p = sub.add_parser("build", help="build the reference, controller and plant FMUs")
-    _add_common(p)
+    p = sub.add_parser("build", help="build the reference, controller and plant FMUs", formatter_class=raw,
+                       description=_wrap("The three FMUs of one scenario (the controller carries all three "
+                                         "variants' designs; --variant is its start value) and the loop's system "
+                                         "files."),
+                       epilog=_epilog(_EXIT_STATUS.format(ok="", three="", one=" or a cross-check replay that did "
+                                                          "not validate"),
+                                      ["build", "build --kind native", "build --out-dir fmus --cross-check xcheck"]))
+    _add_common(p, *common)
     p.add_argument("--kind", default="python", choices=FMU_KINDS,
-                   help="FMUs to build: python (pythonfmu, default) or native (C, no Python at run time)")
+                   help="FMUs to build: python (pythonfmu) or native (C, no Python at run time) (default: "
+                        "%(default)s)")
     p.add_argument("--out-dir", default=_DefaultFolder("build/fmus"),
-                   help="where the FMUs are written (default: build/fmus, build/fmus-native with --kind native)")
+                   help="where the FMUs are written (default: %(default)s, build/fmus-native with --kind native)")
     p.add_argument("--cross-check", metavar="DIR", help="also write fmi-cross-check artifacts of the FMUs into DIR "
-                                                       "(fmus/2.0/cs/linux64/unicycle-cosim/<version>/<Model>/)")
+                                                       "(fmus/2.0/cs/linux64/unicycle-cosim/<version>/<Model>/), "
+                                                       "a folder apart from --out-dir (default: none written)")
 
-    p = sub.add_parser("run", help="run the closed loop (FMU co-simulation by default)")
-    _add_common(p)
-    p.add_argument("--in-process", action="store_true", help="plain Python loop instead of the FMUs")
+    p = sub.add_parser("run", help="run the closed loop (FMU co-simulation by default)", formatter_class=raw,
+                       description=_wrap("The closed loop of one scenario and variant: the three FMUs co-simulated "
+                                         "in fmpy (built first if missing or stale), or the plain Python loop; writes "
+                                         "the results folder and prints a summary."),
+                       epilog=_epilog(_EXIT_STATUS.format(ok=" (every constraint held, or --allow-violations)", one="",
+                                                          three="  3      a constraint was violated (the results "
+                                                                "are still written; 0 with --allow-violations)\n"),
+                                      ["run", "run --in-process --stop-time 10 --out results/short",
+                                       "run --scenario lap --variant paper --kind native --master jacobi"]))
+    _add_common(p, *common)
+    p.add_argument("--in-process", action="store_true", help="plain Python loop instead of the FMUs (not with "
+                                                             "--kind native)")
     p.add_argument("--kind", default="python", choices=FMU_KINDS,
-                   help="FMUs to co-simulate: python (pythonfmu, default) or native (C, no Python at run time)")
-    p.add_argument("--master", default="gauss-seidel", choices=MASTERS, help="co-simulation master algorithm")
-    p.add_argument("--stop-time", type=float, help="override the scenario's stop time [s]")
-    p.add_argument("--step", type=float, help="override the scenario's step size [s]")
+                   help="FMUs to co-simulate: python (pythonfmu) or native (C, no Python at run time); native needs "
+                        "the FMUs, so not with --in-process (default: %(default)s)")
+    p.add_argument("--master", default="gauss-seidel", choices=MASTERS,
+                   help="co-simulation master algorithm (default: %(default)s)")
+    p.add_argument("--stop-time", type=float, help="stop time [s], a whole number of steps (default: the "
+                                                   "scenario's, 40 in the presets)")
+    p.add_argument("--step", type=float, help="step size [s] (default: the scenario's, 0.001 in the presets)")
     p.add_argument("--out", help="results folder (default: results/<scenario>-<variant>/)")
-    p.add_argument("--fmu-dir", help="FMUs to use (built if missing or stale; default: build/fmus, "
-                                     "build/fmus-native with --kind native)")
+    p.add_argument("--fmu-dir", help="FMUs to use, built there if missing or stale; apart from --out (default: "
+                                     "build/fmus, build/fmus-native with --kind native)")
     p.add_argument("--allow-violations", action="store_true", help="exit 0 even if a constraint is violated")
 
-    p = sub.add_parser("sweep", help="robustness campaign: the cases of a campaign file on Dask workers")
-    p.add_argument("campaign", metavar="CAMPAIGN", help="campaign TOML file, or a shipped campaign (default)")
-    p.add_argument("--variant", choices=VARIANTS, help="override the campaign's variant(s)")
-    p.add_argument("--engine", choices=("in-process", "fmpy"), help="override the campaign's engine")
-    p.add_argument("--cases", type=int, help="override the number of cases")
-    p.add_argument("--seed", type=int, help="override the campaign's seed")
-    p.add_argument("--stop-time", type=float, help="override the campaign's stop time [s]")
-    p.add_argument("--workers", type=int, help="local worker processes, one thread each (default: the CPUs)")
-    p.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler, e.g. tcp://host:8786")
+    p = sub.add_parser("sweep", help="robustness campaign: the cases of a campaign file on Dask workers",
+                       formatter_class=raw,
+                       description=_wrap("Every case of a Monte-Carlo campaign on Dask workers; results, reproducers "
+                                         "and plots in the campaign folder."),
+                       epilog=_epilog("""exit status:
+  0      every case kept its constraints
+  1      a case errored, or a write the file system refused (a full disk; the line names the file)
+  2      a bad campaign file or option, or a refused campaign folder (before any case runs)
+  3      a case violated a constraint (and none errored)
+  130    stopped by SIGINT (Ctrl-C), 143 by SIGTERM: the finished cases stay in the folder, --resume continues""",
+                                      ["sweep default --cases 24 --stop-time 5 --workers 2 --out results/small",
+                                       "sweep default --cases 24 --stop-time 5 --workers 2 --out results/small "
+                                       "--resume",
+                                       "sweep my-campaign.toml --scheduler tcp://scheduler-host:8786"]))
+    p.add_argument("campaign", metavar="CAMPAIGN",
+                   help=f"a campaign TOML file, or a shipped campaign ({', '.join(campaign_presets())})")
+    p.add_argument("--variant", choices=VARIANTS, help="run every case with this variant (default: the campaign's "
+                                                       "variants)")
+    p.add_argument("--engine", choices=("in-process", "fmpy"), help="engine of every case (default: the campaign's)")
+    p.add_argument("--cases", type=int, help="number of cases (default: the campaign's)")
+    p.add_argument("--seed", type=int, help="the campaign's random seed (default: the campaign file's)")
+    p.add_argument("--stop-time", type=float, help="stop time of every case [s] (default: the campaign's)")
+    p.add_argument("--workers", type=int, help="local worker processes, one thread each; not with --scheduler "
+                                               "(default: the number of CPUs)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler, e.g. tcp://host:8786 (default: "
+                                                          "a local cluster)")
     p.add_argument("--out", help="campaign folder (default: results/campaign-<name>/)")
     p.add_argument("--resume", action="store_true", help="keep the finished cases in --out and run the others")
     p.add_argument("--quiet", action="store_true", help="no progress, no report text")
 
-    p = sub.add_parser("check", help="FMI compliance checks on FMUs; exit status = number of FMUs with problems")
+    p = sub.add_parser("check", help="FMI compliance checks on FMUs; exit status = number of FMUs with problems",
+                       formatter_class=raw,
+                       description=_wrap("FMI 2.0 compliance checks on any FMU archives or extracted FMU folders, "
+                                         "as a matrix of checks by FMU."),
+                       epilog=_epilog(f"""exit status:
+  0      every FMU passed
+  1-{MAX_CHECK_COUNT}  the number of FMUs with problems
+  2      also: a bad argument, or a JUnit file that may not be written (refused before any check; the error
+         line on stderr tells it from two FMUs with problems)
+  {EXIT_REPORT_UNWRITTEN}    the checks ran, but the file system refused to write the JUnit file (a full disk)
+  130    stopped by SIGINT (Ctrl-C), 143 by SIGTERM""",
+                                      ["check build/fmus/UnicycleController.fmu",
+                                       "check build/fmus/UnicycleController.fmu build/fmus/UnicyclePlant.fmu --hosts "
+                                       "--junit check.xml"]))
     p.add_argument("fmus", nargs="+", help="FMU files or extracted FMU folders")
     p.add_argument("--junit", metavar="FILE", help="also write the matrix of checks as JUnit XML (one testcase per "
-                                                   "FMU and check)")
+                                                   "FMU and check) into FILE, in an existing folder (default: none "
+                                                   "written)")
     p.add_argument("--hosts", action="store_true", help="also run each FMU in a C host and in libcosim")
     return ap
 
 
-def _check(args) -> int:
+def _check(args, stop: Stop) -> int:
     """``check``: the matrix of checks (``orchestrator.compliance``); exit status the number of FMUs with problems
     (at most ``MAX_CHECK_COUNT``), 2 for a JUnit file that may not be written (refused before any check),
     ``EXIT_REPORT_UNWRITTEN`` when the file system refuses to write the JUnit file after the checks ran, 130/143 when
@@ -201,7 +295,7 @@ def _check(args) -> int:
     from .compliance import check_fmus
 
     try:
-        with contextlib.ExitStack() as stack:
+        with _raise_on_signals("while checking the FMUs", stop), contextlib.ExitStack() as stack:
             write = stack.enter_context(junit_file(args.junit)) if args.junit else None
             reports = check_fmus(args.fmus, hosts=args.hosts)
             if write is not None:
@@ -216,15 +310,15 @@ def _check(args) -> int:
 
 
 @contextlib.contextmanager
-def _raise_on_signals(where: str):
+def _raise_on_signals(where: str, stop: Stop):
     """SIGINT and SIGTERM raise ``Interrupted(where, signum)`` in the main thread while the block runs (the first
-    one only; the previous handlers are restored after), for work that waits in child processes rather than
-    checking a ``Stop``: ``subprocess.run`` kills its child when interrupted, and the temporary folders are removed
-    as the exception unwinds."""
+    one only, recorded in ``stop``; the previous handlers are restored after), for work that waits in child
+    processes rather than checking a ``Stop``: ``subprocess.run`` kills its child when interrupted, and the
+    temporary folders are removed as the exception unwinds.  A stop requested before the block raises at once."""
+    stop.check(where)
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    stop = Stop()
 
     def handler(signum, frame):
         if not stop.requested:
@@ -258,18 +352,18 @@ PATH_OPTIONS = {"out": "--out", "out_dir": "--out-dir", "fmu_dir": "--fmu-dir", 
 
 
 def main(argv=None) -> int:
-    args = _parser().parse_args(argv)
-    for dest, option in PATH_OPTIONS.items():  # '' would otherwise mean the default, or the working directory
-        if getattr(args, dest, None) == "":
-            return _fail(EXIT_USAGE, f"{option}: the path is empty; give a file or folder name, or leave {option} "
-                                     "out (see --help for its default)")
-    if args.command == "check":
-        with _raise_on_signals("while checking the FMUs"):
-            return _check(args)
-    with warnings.catch_warnings(), _stop_on_signals() as stop:
-        if args.quiet:
-            warnings.simplefilter("ignore")
-        return _dispatch(args, stop)
+    with _stop_on_signals() as stop:  # first of all: a signal during the imports that follow is honoured too
+        args = _parser().parse_args(argv)
+        for dest, option in PATH_OPTIONS.items():  # '' would otherwise mean the default, or the working directory
+            if getattr(args, dest, None) == "":
+                return _fail(EXIT_USAGE, f"{option}: the path is empty; give a file or folder name, or leave "
+                                         f"{option} out (see --help for its default)")
+        if args.command == "check":
+            return _check(args, stop)
+        with warnings.catch_warnings():
+            if args.quiet:
+                warnings.simplefilter("ignore")
+            return _dispatch(args, stop)
 
 
 def _dispatch(args, stop: Stop) -> int:

@@ -15,7 +15,9 @@ same tasks go to that cluster, whose workers need this package installed.
 * The table of cases is rewritten (whole, through ``Staged``) after every batch, so an interrupted or killed
   campaign keeps every finished batch, and ``resume`` runs only the cases it lacks.
 * A ``Stop`` request (SIGINT, SIGTERM on the command line) cancels the batches not finished and raises
-  ``Interrupted``; the finished ones stay in the table.
+  ``Interrupted``; the finished ones stay in the table.  A request that comes while the local cluster starts is
+  kept (SIGINT is held, not ignored, meanwhile) and honoured once it is up, before any case runs; the local workers
+  never see the terminal's Ctrl-C, and Dask's own log lines are silenced (the sweep reports every case itself).
 
 The campaign folder (``results/campaign-<name>`` by default) follows the rules of ``fmu_src.outputs``: it is
 created through ``Staged`` (marker file, refused if it holds files the tool did not write), and every file in it is
@@ -171,9 +173,11 @@ def cluster(workers: int | None = None, scheduler: str | None = None):
         finally:
             client.close()
         return
-    with _sigint_ignored():  # the worker processes inherit it: Ctrl-C in a terminal stops the client, not them
+    with _sigint_held():  # the worker processes inherit it: Ctrl-C in a terminal stops the client, not them
+        # CRITICAL: Dask's ERROR lines (e.g. a busy worker's heartbeat to the scheduler closed by an interrupt) tell
+        # the user nothing the sweep does not report itself (each case's error and traceback are in its table)
         local = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                             silence_logs=logging.ERROR)
+                             silence_logs=logging.CRITICAL)
     try:
         client = Client(local)
         try:
@@ -185,19 +189,27 @@ def cluster(workers: int | None = None, scheduler: str | None = None):
 
 
 @contextlib.contextmanager
-def _sigint_ignored():
-    """SIGINT ignored while the block runs (in the main thread; elsewhere nothing changes), the handler restored
-    after.  A process started meanwhile keeps ignoring it (an ignored signal stays ignored across exec, and Python
-    then installs no KeyboardInterrupt handler), so a Ctrl-C sent to the terminal's process group reaches only
-    the client, which stops the campaign and closes the workers itself."""
+def _sigint_held():
+    """SIGINT blocked, not ignored, while the block runs (in the main thread; elsewhere nothing changes), the
+    previous signal mask restored after.
+
+    A thread or process started meanwhile inherits the blocked signal (the mask survives fork and exec), so a Ctrl-C
+    sent to the terminal's process group never reaches the local workers: the client stops the campaign and closes
+    them itself.  A SIGINT that reaches the client during the block waits, pending, and goes to its handler when
+    the block ends, so the stop it asks for is not lost (ignoring SIGINT here lost it).  The multiprocessing
+    resource tracker is started first, as starting it unblocks the signals of the thread that does.
+    """
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    from multiprocessing import resource_tracker
+
+    resource_tracker.ensure_running()
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def check_out(out: Path, campaign: Campaign, resume: bool, root: Path | None) -> list[dict] | None:
@@ -277,6 +289,7 @@ def sweep(campaign: Campaign, out: str | Path, workers: int | None = None, sched
             if other != table.name and (out / other).exists():
                 (out / other).unlink()
 
+    stop.check(f"before the campaign started ({len(rows)} of {total} cases)")  # e.g. a Ctrl-C during the imports
     with cluster(workers if scheduler is None else None, scheduler) as (client, n_workers, where):
         stop.check(f"before the campaign started ({len(rows)} of {total} cases)")
         if kept is None:  # the folder is written once the cluster answers, so a refusal leaves nothing
@@ -300,7 +313,9 @@ def sweep(campaign: Campaign, out: str | Path, workers: int | None = None, sched
         try:
             while pending:
                 if stop.requested:
-                    stop.check(f"after {len(rows)} of {total} cases (kept in {table}; --resume continues)")
+                    kept_in = (f"kept in {table}; --resume continues" if table.is_file() else
+                               f"none had finished, so there is no {table.name}")
+                    stop.check(f"after {len(rows)} of {total} cases ({kept_in})")
                 finished = [f for f in pending if f.done()]
                 if not finished:
                     time.sleep(0.05)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import fcntl
 import json
 import os
+import re
 import shutil
 import subprocess
 import zipfile
@@ -196,3 +197,22 @@ def scenario_toml(data: dict) -> str:
         if isinstance(table, dict):
             lines += [f"\n[{section}]"] + [f"{k} = {val(v)}" for k, v in table.items()]
     return "\n".join(lines) + "\n"
+
+
+def check_whole_steps_message(line: str, stop_time: str, step: str = "0.001") -> None:
+    """A refused stop time that is not a whole number of steps (issue 17): the message gives the value as typed (at
+    full precision, not rounded to the nearest value that works), the number of steps it makes, and suggestions
+    that the scenario's rule accepts."""
+    from fmu_src.scenario import Scenario
+
+    stated = re.search(rf"stop_time: {re.escape(stop_time)} s is not a whole number of steps of step_size = "
+                       rf"{re.escape(step)} s \((\S+) steps\); use stop_time = (\S+) or (\S+) s, or step_size = "
+                       rf"(\S+) or (\S+) s$", line)
+    assert stated, line
+    steps, *suggested = (float(x) for x in stated.groups())
+    assert steps == pytest.approx(float(stop_time) / float(step), rel=1e-5) and steps != round(steps)
+    paper = Scenario.preset("paper")
+    for value in suggested[:2]:
+        paper.replace(stop_time=value)  # accepted
+    for value in suggested[2:]:
+        paper.replace(stop_time=float(stop_time), step_size=value)

@@ -5,6 +5,7 @@ Wilson intervals, outcomes, and the table written and read back in both formats.
 from __future__ import annotations
 
 import math
+import os
 import re
 import subprocess
 import sys
@@ -13,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import check_whole_steps_message
 
 from fmu_src.scenario import Scenario
 from orchestrator import campaign as C
@@ -211,6 +213,41 @@ def test_the_cli_refuses_bad_options_with_exit_2(tmp_path, monkeypatch, capsys, 
     assert main(["sweep", *args, "--quiet"]) == EXIT_USAGE
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and re.search(message, err[0]), err
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("where", ["file", "option"])
+def test_a_stop_time_that_is_not_a_whole_number_of_steps_is_named_at_full_precision(tmp_path, monkeypatch, capsys,
+                                                                                     where):
+    """In a campaign file and as ``sweep --stop-time`` (issue 17): the value as typed, suggestions that work."""
+    monkeypatch.chdir(tmp_path)
+    if where == "file":
+        data = tomllib.loads((Path(C.__file__).parent / "campaigns" / "default.toml").read_text())
+        data["stop_time"] = 40.00001
+        (tmp_path / "c.toml").write_text(C.toml_text(data))
+        args, prefix = ["c.toml"], "bad campaign: stop_time: "
+    else:
+        args, prefix = ["default", "--stop-time", "40.00001"], "bad option: stop_time: "
+    assert main(["sweep", *args, "--quiet"]) == EXIT_USAGE
+    line = capsys.readouterr().err.strip()
+    assert "\n" not in line and line.startswith(f"unicycle-cosim: error: {prefix}stop_time: 40.00001 s "), line
+    check_whole_steps_message(line, "40.00001")
+
+
+def test_a_campaign_file_that_is_a_fifo_is_named_as_such(tmp_path, monkeypatch, capsys):
+    """Never opened (reading would wait for a writer), never called missing."""
+    monkeypatch.chdir(tmp_path)
+    os.mkfifo(tmp_path / "c.toml")
+    assert main(["sweep", "c.toml", "--quiet"]) == EXIT_USAGE
+    assert capsys.readouterr().err == ("unicycle-cosim: error: bad campaign: c.toml: is not a regular file (a FIFO, "
+                                       "socket or device), so it cannot be a campaign file\n")
+
+
+def test_an_empty_campaign_is_a_clear_error(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["sweep", "", "--quiet"]) == EXIT_USAGE
+    assert capsys.readouterr().err == ("unicycle-cosim: error: bad campaign: the campaign is empty (''); give a "
+                                       "campaign TOML file or one of default\n")
     assert list(tmp_path.iterdir()) == []
 
 

@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import re
+import shlex
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import scenario_toml
+from conftest import check_whole_steps_message, scenario_toml
 
 from fmu_src import lmi
 from fmu_src.fmi import package
@@ -167,6 +169,65 @@ def test_help_and_argument_errors_import_no_heavy_module(argv, code):
     lines = proc.stdout.splitlines()
     assert f"exit {code}" in lines, proc.stdout + proc.stderr
     assert lines[-1] == "heavy: []", lines[-1]
+
+
+#: the exit statuses each sub-command's --help must list (issue 17)
+HELP_EXIT_STATUSES = {"design": ("0", "1", "2", "130"), "build": ("0", "1", "2", "130"),
+                      "run": ("0", "1", "2", "3", "130"), "sweep": ("0", "1", "2", "3", "130"),
+                      "check": ("0", "1-124", "2", "125", "130")}
+
+
+def _sub_help(sub: str, capsys) -> tuple[str, argparse.ArgumentParser]:
+    from orchestrator import cli
+
+    parser = cli._parser()
+    with pytest.raises(SystemExit) as info:
+        parser.parse_args([sub, "--help"])
+    assert info.value.code == 0
+    sub_parser = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction)).choices[sub]
+    return capsys.readouterr().out, sub_parser
+
+
+@pytest.mark.parametrize("sub", sorted(HELP_EXIT_STATUSES))
+def test_help_gives_the_defaults_exit_statuses_and_examples_that_parse(sub, capsys):
+    """Every option that takes a value says its default in its help (the exact value when it has one, e.g.
+    ``--variant``'s corrected); the help lists the exit statuses and examples, and each example parses."""
+    from orchestrator import cli
+
+    text, sub_parser = _sub_help(sub, capsys)
+    flat = "".join(text.split())  # argparse wraps the help, also at hyphens
+    for action in sub_parser._actions:
+        if not action.option_strings or action.nargs == 0:  # positionals, flags and --help
+            continue
+        said = action.help % vars(action)
+        assert "".join(said.split()) in flat, said
+        assert "(default: " in said, f"{sub} {action.option_strings[0]}: no default in its help: {said}"
+        if action.default is not None:
+            assert f"(default: {action.default}" in said, said
+    status = text.split("exit status:\n", 1)[1].split("\n\n", 1)[0]
+    assert [line.split()[0] for line in status.splitlines() if not line.startswith("    ")] == \
+        list(HELP_EXIT_STATUSES[sub])
+    examples = text.split("examples:\n", 1)[1].rstrip().splitlines()
+    assert examples and all(e.startswith(f"  unicycle-cosim {sub}") for e in examples), examples
+    for example in examples:
+        args = cli._parser().parse_args(shlex.split(example)[1:])
+        assert args.command == sub
+
+
+def test_help_names_the_presets_and_the_options_that_exclude_each_other(capsys):
+    from fmu_src.scenario import preset_names
+    from orchestrator.campaign import preset_names as campaigns
+
+    def flat(text: str) -> str:  # argparse wraps the help, also at hyphens
+        return "".join(text.split())
+
+    assert preset_names() == ["lap", "paper"]
+    for sub in ("design", "build", "run"):
+        text = flat(_sub_help(sub, capsys)[0])
+        assert flat(f"a preset ({', '.join(preset_names())}) or a scenario TOML file (default: paper)") in text
+    text = flat(_sub_help("run", capsys)[0])
+    assert flat("instead of the FMUs (not with --kind native)") in text and flat("so not with --in-process") in text
+    assert flat(f"a shipped campaign ({', '.join(campaigns())})") in flat(_sub_help("sweep", capsys)[0])
 
 
 def test_the_package_imports_run_on_first_use():
@@ -332,6 +393,24 @@ def test_failure_during_the_simulation_writes_nothing(tmp_path, monkeypatch, cap
     out = tmp_path / "r"
     assert main(["run", "--in-process", "--stop-time", "0.2", "--out", str(out), "--quiet"]) == EXIT_FAILURE
     assert "solver exploded" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("stop_time", ["40.00001", "40.0000015", "12.3456789"])
+def test_a_stop_time_that_is_not_a_whole_number_of_steps_is_named_at_full_precision(capsys, stop_time):
+    assert main(["run", "--in-process", "--stop-time", stop_time, "--quiet", "--out", "never"]) == EXIT_USAGE
+    line = capsys.readouterr().err.strip()
+    assert "\n" not in line and line.startswith(f"unicycle-cosim: error: bad scenario: the run's stop_time = "
+                                                 f"{stop_time}: "), line
+    check_whole_steps_message(line, stop_time)
+
+
+@pytest.mark.parametrize("command", ["design", "run", "build"])
+def test_an_empty_scenario_is_a_clear_error(capsys, tmp_path, monkeypatch, command):
+    monkeypatch.chdir(tmp_path)
+    assert main([command, "--scenario", "", "--quiet"]) == EXIT_USAGE
+    assert capsys.readouterr().err == ("unicycle-cosim: error: bad scenario: the scenario is empty (''); give a "
+                                       "preset (lap, paper) or a scenario TOML file\n")
     assert list(tmp_path.iterdir()) == []
 
 

@@ -621,8 +621,9 @@ def test_an_empty_path_is_refused_not_taken_for_the_default(tmp_path, capsys, mo
 @pytest.mark.parametrize("umask", [0o022, 0o077])
 def test_every_folder_and_file_written_follows_the_umask(tmp_path, capsys, umask):
     """build --out-dir (a real build), design --out (into the folder the build created: a typo in --out creates no
-    folder), run with the FMUs and run --in-process, into folders created on the way: folders 0777 and files 0666 less the umask (tempfile's 0700/0600 would fail with umask 022, fixed
-    modes with 077), and no staging or scratch folder left."""
+    folder), run with the FMUs and run --in-process, into folders created on the way: folders 0777 and files 0666
+    less the umask (tempfile's 0700/0600 would fail with umask 022, fixed modes with 077), and no staging or scratch
+    folder left."""
     old = os.umask(umask)
     try:
         assert main(capsys, "build", "--out-dir", tmp_path / "b" / "fmus", "--quiet")[0] == EXIT_OK

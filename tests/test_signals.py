@@ -1,5 +1,5 @@
-"""Ctrl-C (SIGINT) and SIGTERM stop the command line cleanly (issue 10, item 2), and a killed run leaves nothing
-behind for long (item 3).
+"""Ctrl-C (SIGINT) and SIGTERM stop the command line cleanly (issue 10, item 2; ``check`` too, issue 17), and a
+killed run leaves nothing behind for long (item 3).
 
 Each test runs ``.venv/bin/unicycle-cosim`` as a child process, waits for a moment of its work by watching its
 stderr (the build step line, the simulated time of the progress bar) or the files it makes (the FMU scratch folder,
@@ -21,6 +21,7 @@ import threading
 import time
 from pathlib import Path
 
+import procs
 import pytest
 
 from fmu_src.outputs import HOST
@@ -214,3 +215,29 @@ def test_a_killed_run_leaves_nothing_in_tmp_and_the_next_start_cleans_up(work, p
     assert again.returncode == 0, again.stderr
     assert leftovers(cwd) == [live.name]
     assert (cwd / "res" / "summary.json").is_file()
+
+
+# ----------------------------------------------------------------------------------------------- check (issue 17)
+@pytest.mark.parametrize("sig, to_group", [(signal.SIGINT, True), (signal.SIGTERM, False)])
+def test_a_signal_during_check_hosts_is_one_line(work, product_fmu_dir, sig, to_group):
+    """Ctrl-C (SIGINT to the process group, as a terminal sends it) or SIGTERM (to the command alone) while
+    ``check --hosts`` runs its child process: one line, no traceback, the child gone, its temporary folder too."""
+    cwd, tmpdir = work
+    proc = subprocess.Popen([str(EXE), "check", str(product_fmu_dir / "UnicyclePlant.fmu"), "--hosts"], cwd=cwd,
+                            env=dict(os.environ, TMPDIR=str(tmpdir)), stdin=subprocess.DEVNULL,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + PATIENCE
+    while not (runs := [c for c in procs.children(proc.pid) if "orchestrator.compliance_runs" in procs.cmdline(c)]):
+        assert proc.poll() is None, f"check ended (exit {proc.returncode}) first:\n{proc.stderr.read()}"
+        assert time.monotonic() < deadline, "check did not start its child process"
+        time.sleep(0.005)
+    if to_group:
+        os.killpg(proc.pid, sig)
+    else:
+        os.kill(proc.pid, sig)
+    code = proc.wait(PATIENCE)
+    err = proc.stderr.read()
+    assert code == EXIT[sig], err
+    assert visible_lines(err) == [f"unicycle-cosim: interrupted while checking the FMUs ({sig.name})"], err
+    assert not [pid for pid in runs if procs.alive(pid)]
+    assert list(tmpdir.iterdir()) == []

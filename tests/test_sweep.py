@@ -19,6 +19,7 @@ import sys
 import time
 from pathlib import Path
 
+import procs
 import pytest
 
 from fmu_src.scenario import Scenario
@@ -195,6 +196,80 @@ def test_resume_refuses_another_campaign_and_takes_fewer_cases(first, tmp_path, 
     assert _stable(read_table(out / "cases.parquet"), keep=True) == _stable(fewer, keep=True)
     doc = json.loads((out / "campaign.json").read_text())
     assert (doc["counts"]["total"], doc["run"]["ran"], doc["campaign"]["cases"]) == (20, 0, 20)
+
+
+# ----------------------------------------------------------------------------------------------- interrupts (issue 17)
+#: a campaign whose cases last long enough (20 s simulated each) that none can finish around the moment a signal
+#: is sent, and whose folder never holds a finished case when it was stopped in time
+LONG_CASES = ["default", "--cases", "4", "--stop-time", "20", "--workers", "2", "--quiet"]
+
+
+def _until(proc: subprocess.Popen, reached, what: str):
+    """Poll ``reached()`` every 5 ms until it gives something true, which is returned; fail if the sweep ends
+    first or takes too long."""
+    deadline = time.monotonic() + PATIENCE
+    while not (found := reached()):
+        if proc.poll() is not None:
+            pytest.fail(f"the sweep ended (exit {proc.returncode}) before {what}:\n{proc.stderr.read()}")
+        if time.monotonic() > deadline:
+            os.killpg(proc.pid, signal.SIGKILL)
+            pytest.fail(f"the sweep did not reach {what} in {PATIENCE:.0f} s")
+        time.sleep(0.005)
+    return found
+
+
+def _stopped(proc: subprocess.Popen, workers=()) -> str:
+    """The one line of a sweep stopped by SIGINT: exit 130, nothing else on stderr (no Dask log line, no
+    traceback), and none of its worker processes left running."""
+    code = proc.wait(PATIENCE)
+    err = proc.stderr.read()
+    assert code == 130, err
+    assert "distributed" not in err and "Traceback" not in err, err
+    lines = err.splitlines()
+    assert len(lines) == 1, err
+    assert not [pid for pid in workers if procs.alive(pid)]
+    return lines[0]
+
+
+def test_a_ctrl_c_while_the_local_cluster_starts_is_not_lost(tmp_path):
+    """Ctrl-C (SIGINT to the process group) as soon as a worker process exists, while the local cluster starts:
+    the campaign stops before any case runs (the signal used to be ignored then, and every case ran)."""
+    out = tmp_path / "c"
+    proc = _start([*LONG_CASES, "--out", str(out)], tmp_path)
+    workers = _until(proc, lambda: procs.local_workers(proc.pid), "a worker process")
+    os.killpg(proc.pid, signal.SIGINT)
+    line = _stopped(proc, workers)
+    assert line == "unicycle-cosim: interrupted before the campaign started (0 of 4 cases) (SIGINT)"
+    assert not out.exists()
+
+
+def test_a_ctrl_c_while_the_workers_warm_up_is_one_line_claiming_no_table(tmp_path):
+    """Ctrl-C once a worker imports the law (casadi: the warm-up, before any case runs): one line, no Dask error
+    about the closed scheduler, and no claim of a table that was never written."""
+    out = tmp_path / "c"
+    proc = _start([*LONG_CASES, "--out", str(out)], tmp_path)
+    workers = _until(proc, lambda: [w for w in procs.local_workers(proc.pid) if procs.loaded(w, "_casadi")],
+                     "a worker importing casadi")
+    os.killpg(proc.pid, signal.SIGINT)
+    line = _stopped(proc, procs.local_workers(proc.pid) or workers)
+    assert line == ("unicycle-cosim: interrupted after 0 of 4 cases (none had finished, so there is no "
+                    "cases.parquet) (SIGINT)")
+    assert sorted(p.name for p in out.iterdir()) == [".unicycle-cosim", "campaign.toml"]
+
+
+def test_the_signal_handlers_come_before_the_slow_imports(tmp_path):
+    """SIGINT as soon as the command has its handlers (its SIGTERM handler is in place): it stops before the
+    campaign module, Dask and the cluster are even loaded, no worker process ever starts."""
+    out = tmp_path / "c"
+    proc = _start([*LONG_CASES, "--out", str(out)], tmp_path)
+    _until(proc, lambda: procs.catches(proc.pid, signal.SIGTERM), "the signal handlers")
+    os.killpg(proc.pid, signal.SIGINT)
+    started = []
+    while proc.poll() is None:
+        started += procs.local_workers(proc.pid)
+        time.sleep(0.005)
+    assert _stopped(proc) == "unicycle-cosim: interrupted before the campaign started (0 of 4 cases) (SIGINT)"
+    assert started == [] and not out.exists()
 
 
 # ----------------------------------------------------------------------------------------------- a real cluster
