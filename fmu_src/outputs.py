@@ -264,7 +264,8 @@ def _entries(folder: Path) -> list[str]:
 
 
 def _write_marker(folder: Path, entries) -> None:
-    """Write the marker of ``folder`` listing ``entries``, replacing an existing one by a rename (never half-written)."""
+    """Write the marker of ``folder`` listing ``entries``, replacing an existing one by a rename (never seen
+    half-written)."""
     tmp = _create(folder, f"{MARKER}.partial-", file=True)
     try:
         tmp.write_text(marker_text(entries))

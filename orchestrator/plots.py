@@ -1,11 +1,14 @@
 """PNG figures of a run: the paper's Fig. 1 (path, heading) and Fig. 2 (commands), and the error norm.
 
-Every time plot shades the intervals where the MPC was in charge (or says in its legend that it never was);
-legends sit outside the axes so that they never cover the data.
+Every time plot shades the intervals where the MPC was in charge (or says in its legend, with no swatch, that it
+never was); legends sit outside the axes so that they never cover the data; titles are the figures' own, centred
+on the image.  Limits are drawn beneath the commands, in grey, so that a command held at its limit (saturated)
+shows above the dashed line; a table reference's waypoints are marked on the path.
 """
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -31,8 +34,14 @@ def _shade_mpc(ax, t, mode) -> None:
     spans = _mpc_spans(t, mode)
     for i, (a, b) in enumerate(spans):
         ax.axvspan(a, b, color="tab:orange", alpha=0.25, lw=0, label="MPC in charge" if i == 0 else None)
-    if not spans:
-        ax.axvspan(t[0], t[0], color="tab:orange", alpha=0.25, lw=0, label="MPC never in charge")
+    if not spans:  # a legend entry without a swatch: there is nothing shaded to stand for
+        ax.plot([], [], ls="none", marker="none", label="MPC never in charge")
+
+
+def _suptitle(fig, text: str) -> None:
+    """The figure's title, centred on the image and wrapped to lines that fit its width (a long run label, e.g. a
+    scenario name of 64 characters, would run past the image's edges)."""
+    fig.suptitle("\n".join(textwrap.wrap(text, int(fig.get_figwidth() * 10))))  # 12-point text: ~11.6 chars/inch
 
 
 def _legend_right(ax) -> None:
@@ -59,6 +68,10 @@ def figures(signals: np.ndarray, scenario, title: str) -> list:
     ax1.plot(signals["x_d"], signals["y_d"], color="tab:blue", lw=1.2, label="reference $(x_d, y_d)$")
     ax1.plot(signals["x"], signals["y"], color="tab:red", lw=1.2, label="robot $(x, y)$")
     ax1.plot(signals["x"][0], signals["y"][0], "o", color="tab:red", ms=4, label="start")
+    spec = scenario.reference_spec
+    if spec["kind"] == "table":  # the points the spline passes through
+        ax1.plot(spec["x"], spec["y"], "D", color="tab:blue", mfc="white", ms=5, mew=1.2, zorder=4,
+                 label="waypoints")
     pad = 0.1 * max(xh - xl, yh - yl)
     lim_x = (min(xl, signals["x"].min()) - pad, max(xh, signals["x"].max()) + pad)
     lim_y = (min(yl, signals["y"].min()) - pad, max(yh, signals["y"].max()) + pad)
@@ -69,7 +82,7 @@ def figures(signals: np.ndarray, scenario, title: str) -> list:
     ax2.plot(t, signals["theta"], color="tab:red", label=r"robot $\theta$")
     ax2.set(xlabel="time [s]", ylabel=r"heading $\theta$ [rad]", title="Heading")
     _legend_below(ax2, ncol=3)
-    fig.suptitle(f"System trajectories - {title}")
+    _suptitle(fig, f"System trajectories - {title}")
     figs.append(fig)
 
     fig = Figure(figsize=(9, 5.5), layout="constrained")
@@ -77,15 +90,15 @@ def figures(signals: np.ndarray, scenario, title: str) -> list:
     for ax, name, (lo, hi), symbol, unit, space in ((axes[0], "v", scenario.v_set, "v", "m/s", "V"),
                                                      (axes[1], "omega", scenario.omega_set, r"$\omega$", "rad/s", "W")):
         _shade_mpc(ax, t, signals["mode"])
-        ax.plot(t, signals[name], color="tab:red", lw=1, label=f"command {symbol}")
-        ax.axhline(lo, ls="--", color="k", lw=0.8, label=f"limits of {space}")
-        ax.axhline(hi, ls="--", color="k", lw=0.8)
+        ax.plot(t, signals[name], color="tab:red", lw=1.2, zorder=3, label=f"command {symbol}")
+        for bound, label in ((lo, f"limits of {space}"), (hi, None)):  # beneath the command: a saturated one shows
+            ax.axhline(bound, ls="--", color="0.55", lw=1.4, zorder=1, label=label)
         pad = 0.08 * (hi - lo)  # the limits inside the frame, not on it
         ax.set_ylim(min(lo, signals[name].min()) - pad, max(hi, signals[name].max()) + pad)
         ax.set_ylabel(f"{symbol} [{unit}]")
         _legend_right(ax)
     axes[1].set_xlabel("time [s]")
-    fig.suptitle(f"Control signals - {title}")
+    _suptitle(fig, f"Control signals - {title}")
     figs.append(fig)
 
     fig = Figure(figsize=(9, 4), layout="constrained")
@@ -97,7 +110,7 @@ def figures(signals: np.ndarray, scenario, title: str) -> list:
         ax.axhline(thr, ls=ls, color="gray", lw=0.9, label=f"settling threshold {thr:g}")
     ax.set(xlabel="time [s]", ylabel=r"$\|e\|$ of (2) ($e_1$ [rad], $e_2, e_3$ [m])")
     _legend_right(ax)
-    ax.set_title(f"Tracking error norm - {title}")
+    _suptitle(fig, f"Tracking error norm - {title}")  # the figure's, not the axes': that one overflowed to the left
     figs.append(fig)
     return figs
 

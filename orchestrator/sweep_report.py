@@ -361,23 +361,33 @@ def text_report(doc: dict) -> str:
 _COLOURS = {"ok": "tab:green", "violated": "tab:red", "not settled": "tab:orange", "error": "k"}
 
 
-def histogram_figure(rows: list[dict], title: str):
-    """Histograms of the settling times (settled cases) and of the final error norm (every case that ran)."""
+def histogram_figure(rows: list[dict], title: str, stop_time: float):
+    """Histograms of the settling times (settled cases, on [0, ``stop_time``], where every settling time lies) and
+    of the final error norm (every case that ran); counts are whole numbers, so are the ticks of their axis, and a
+    histogram with nothing in it says so."""
     from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
 
     fig = Figure(figsize=(12, 4), layout="constrained")
     axes = fig.subplots(1, 3)
     ran = [r for r in rows if r["outcome"] != "error"]
     for ax, thr in zip(axes, SETTLING_THRESHOLDS):
         values = [r[f"tracking.settling_time_{thr:g}"] for r in ran if r[f"tracking.settling_time_{thr:g}"] is not None]
-        ax.hist(values, bins=30, color="tab:blue")
-        ax.set(xlabel=f"settling time below {thr:g} [s]", ylabel="cases",
+        ax.hist(values, bins=30, range=(0.0, stop_time), color="tab:blue")
+        ax.set(xlim=(0.0, stop_time), xlabel=f"settling time below {thr:g} [s]", ylabel="cases",
                title=f"{len(values)} of {len(ran)} settled below {thr:g}")
+        if not values:
+            ax.text(0.5, 0.5, f"no case settled below {thr:g}", transform=ax.transAxes, ha="center", va="center")
     err = np.array([r["tracking.final_error_norm"] for r in ran], dtype=float)
     ax = axes[2]
     if err.size:
         ax.hist(np.log10(np.maximum(err, 1e-16)), bins=30, color="tab:purple")
+    else:
+        ax.text(0.5, 0.5, "no case ran", transform=ax.transAxes, ha="center", va="center")
     ax.set(xlabel=r"$\log_{10}$ final error norm $\|e\|$", ylabel="cases", title="final error norm")
+    for ax in axes:
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.set_ylim(0, max(1.0, ax.get_ylim()[1]))
     fig.suptitle(f"Campaign {title}")
     return fig
 
@@ -412,7 +422,7 @@ def write_plots(folder: Path, campaign: Campaign, rows: list[dict], worst: tuple
 
     title = f"{campaign.name} ({', '.join(campaign.variants)}, {campaign.engine})"
     written = []
-    for name, fig in (("histograms.png", histogram_figure(rows, title)),
+    for name, fig in (("histograms.png", histogram_figure(rows, title, campaign.stop_time)),
                       ("start_poses.png", start_pose_figure(rows, campaign, title))):
         write_file(folder, name, lambda p, fig=fig: fig.savefig(p, dpi=100, format="png"))
         written.append(name)

@@ -1,9 +1,14 @@
 """orchestrator.plots on synthetic signals, asserted on the matplotlib figure objects: titles, axis labels with
-units, complete legends outside the data, the limits, the thresholds and the MPC phases."""
+units, complete legends outside the data, the limits, the thresholds and the MPC phases; where it is about what
+one sees (a command drawn over its limit), on the rendered pixels.  Also the campaign histograms
+(orchestrator.sweep_report)."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.colors import to_rgb
+from matplotlib.lines import Line2D
 
 from fmu_src.scenario import Scenario
 from orchestrator.plots import FILES, figures, plot_all
@@ -52,7 +57,7 @@ def labelled(ax) -> dict:
 def test_titles_name_scenario_variant_and_engine_once(figs):
     assert TITLE == "scenario paper, variant paper, engine in-process"
     fig1, fig2, fig3 = figs
-    titles = [fig1.get_suptitle(), fig2.get_suptitle(), fig3.axes[0].get_title()]
+    titles = [fig1.get_suptitle(), fig2.get_suptitle(), fig3.get_suptitle()]
     assert titles == [f"System trajectories - {TITLE}", f"Control signals - {TITLE}",
                       f"Tracking error norm - {TITLE}"]
     for title in titles:
@@ -99,11 +104,87 @@ def test_mpc_phase_shaded_on_every_time_plot_up_to_the_last_held_command(figs):
 
 
 def test_a_run_without_mpc_phase_says_so(paper):
+    """... in its legend, without a swatch: nothing is shaded, so nothing may look as if it were (issue 17)."""
+    checked = 0
     for fig in figures(signals(None), paper, TITLE):
         for ax in fig.axes:
-            if ax.get_xlabel() == "time [s]" and ax.get_legend() is not None:
+            if ax.get_xlabel() != "x [m]" and ax.get_legend() is not None:  # every time plot (v has no x label)
                 assert legend_texts(ax)[0] == "MPC never in charge"
                 assert "MPC in charge" not in legend_texts(ax)
+                handle = ax.get_legend().legend_handles[0]
+                assert isinstance(handle, Line2D) and handle.get_linestyle() == "None"
+                assert handle.get_marker() in ("None", "none", None, "")
+                assert list(ax.patches) == []  # no span of zero width either
+                checked += 1
+    assert checked == 4  # heading, v, omega, error norm
+
+
+@pytest.mark.parametrize("scenario", ["paper", "s" * 64])  # a preset; the longest name a scenario may have
+def test_titles_lie_inside_the_image(paper, scenario):
+    """The longest run labels (a co-simulation with its master and FMU kind): every title lies inside the image,
+    clear of its edges (the error norm's title used to start at the image's left edge, issue 17), whole."""
+    title = run_label({"scenario": scenario, "variant": "paper-published", "engine": "fmpy",
+                       "master": "gauss-seidel", "fmu_kind": "python"})
+    for fig in figures(signals(3.6), paper, title):
+        fig.draw_without_rendering()
+        width = fig.bbox.width
+        texts = [t for t in fig.texts if t.get_text()] + [ax.title for ax in fig.axes if ax.get_title()]
+        assert any(title in " ".join(t.get_text().split()) for t in texts)  # wrapped on lines, never cut
+        for text in texts:
+            box = text.get_window_extent()
+            assert 0.01 * width <= box.x0 and box.x1 <= 0.99 * width, (text.get_text(), box, width)
+
+
+def test_a_saturated_command_shows_above_its_limit_line(paper):
+    """The command held at the upper limit of V (the paper variant saturates so): along the limit, outside the MPC
+    shading, the drawn pixels are the command's colour, not the limit line's (issue 17)."""
+    fig = figures(signals(3.6), paper, TITLE)[1]
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    pixels = np.asarray(canvas.buffer_rgba())[..., :3].astype(float)
+    v_ax = fig.axes[0]
+    command = labelled(v_ax)["command v"]
+    limits = [line for line in v_ax.get_lines() if line.get_linestyle() == "--"]
+    assert all(line.get_zorder() < command.get_zorder() for line in limits)
+    assert all(to_rgb(line.get_color()) != to_rgb(command.get_color()) for line in limits)
+    red = np.array(to_rgb(command.get_color())) * 255
+    for t in np.linspace(4.0, 9.5, 60):
+        x, y = v_ax.transData.transform((t, paper.v_set[1]))
+        row, col = int(round(fig.bbox.height - y)), int(round(x))
+        assert np.abs(pixels[row, col] - red).max() < 40, (t, pixels[row, col])
+
+
+def test_a_table_reference_marks_its_waypoints(paper):
+    lap = Scenario.preset("lap")
+    path = figures(signals(3.6), lap, TITLE)[0].axes[0]
+    marks = labelled(path)["waypoints"]
+    assert list(marks.get_xdata()) == lap.reference_spec["x"] and list(marks.get_ydata()) == lap.reference_spec["y"]
+    assert marks.get_linestyle() == "None" and "waypoints" in legend_texts(path)
+    assert "waypoints" not in legend_texts(figures(signals(3.6), paper, TITLE)[0].axes[0])  # a figure-eight has none
+
+
+@pytest.mark.parametrize("settled", [0, 2])
+def test_campaign_histograms_span_the_run_with_whole_counts(settled):
+    """6 cases, none or two settled: the settling-time axes span [0, stop time] (not -0.04 to 0.04 around an empty
+    histogram), every count axis has whole-number ticks, an empty histogram says so (issue 17)."""
+    from orchestrator.sweep_report import histogram_figure
+
+    rows = [{"outcome": "ok" if i < settled else "not settled", "tracking.final_error_norm": 10.0 ** -(i + 1),
+             "tracking.settling_time_0.05": 1.5 + i if i < settled else None,
+             "tracking.settling_time_0.01": 2.5 + i if i < settled else None} for i in range(6)]
+    fig = histogram_figure(rows, "test", stop_time=5.0)
+    fig.draw_without_rendering()
+    *settling, final = fig.axes
+    for ax in fig.axes:
+        ticks = [t for t in ax.get_yticks() if ax.get_ylim()[0] <= t <= ax.get_ylim()[1]]
+        assert ticks and all(float(t).is_integer() for t in ticks), ticks
+        assert ax.get_ylim()[0] == 0
+    for ax, threshold in zip(settling, (0.05, 0.01)):
+        assert ax.get_xlim() == (0.0, 5.0)
+        assert sum(p.get_height() for p in ax.patches) == settled
+        said = [t.get_text() for t in ax.texts]
+        assert said == ([f"no case settled below {threshold:g}"] if not settled else [])
+    assert sum(p.get_height() for p in final.patches) == 6
 
 
 def test_several_mpc_phases_are_shaded_and_labelled_once(paper):
