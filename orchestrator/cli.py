@@ -217,7 +217,7 @@ def _parser() -> argparse.ArgumentParser:
                                                           three="  3      a constraint was violated (the results "
                                                                 "are still written; 0 with --allow-violations)\n"),
                                       ["run", "run --in-process --stop-time 10 --out results/short",
-                                       "run --scenario lap --variant paper --kind native --master jacobi"]))
+                                       "run --kind native --master jacobi", "run --scenario lap --variant paper"]))
     _add_common(p, *common)
     p.add_argument("--in-process", action="store_true", help="plain Python loop instead of the FMUs (not with "
                                                              "--kind native)")

@@ -230,7 +230,7 @@ def test_a_signal_during_check_hosts_is_one_line(work, product_fmu_dir, sig, to_
     while not (runs := [c for c in procs.children(proc.pid) if "orchestrator.compliance_runs" in procs.cmdline(c)]):
         assert proc.poll() is None, f"check ended (exit {proc.returncode}) first:\n{proc.stderr.read()}"
         assert time.monotonic() < deadline, "check did not start its child process"
-        time.sleep(0.005)
+        time.sleep(0.02)
     if to_group:
         os.killpg(proc.pid, sig)
     else:

@@ -201,12 +201,12 @@ def test_resume_refuses_another_campaign_and_takes_fewer_cases(first, tmp_path, 
 # ----------------------------------------------------------------------------------------------- interrupts (issue 17)
 #: a campaign whose cases last long enough (20 s simulated each) that none can finish around the moment a signal
 #: is sent, and whose folder never holds a finished case when it was stopped in time
-LONG_CASES = ["default", "--cases", "4", "--stop-time", "20", "--workers", "2", "--quiet"]
+LONG_CASES = ["default", "--cases", "4", "--stop-time", "20", "--quiet"]
 
 
 def _until(proc: subprocess.Popen, reached, what: str):
-    """Poll ``reached()`` every 5 ms until it gives something true, which is returned; fail if the sweep ends
-    first or takes too long."""
+    """Poll ``reached()`` every 20 ms (reading /proc costs the machine: the moments waited for last seconds) until
+    it gives something true, which is returned; fail if the sweep ends first or takes too long."""
     deadline = time.monotonic() + PATIENCE
     while not (found := reached()):
         if proc.poll() is not None:
@@ -214,7 +214,7 @@ def _until(proc: subprocess.Popen, reached, what: str):
         if time.monotonic() > deadline:
             os.killpg(proc.pid, signal.SIGKILL)
             pytest.fail(f"the sweep did not reach {what} in {PATIENCE:.0f} s")
-        time.sleep(0.005)
+        time.sleep(0.02)
     return found
 
 
@@ -235,7 +235,7 @@ def test_a_ctrl_c_while_the_local_cluster_starts_is_not_lost(tmp_path):
     """Ctrl-C (SIGINT to the process group) as soon as a worker process exists, while the local cluster starts:
     the campaign stops before any case runs (the signal used to be ignored then, and every case ran)."""
     out = tmp_path / "c"
-    proc = _start([*LONG_CASES, "--out", str(out)], tmp_path)
+    proc = _start([*LONG_CASES, "--workers", "2", "--out", str(out)], tmp_path)
     workers = _until(proc, lambda: procs.local_workers(proc.pid), "a worker process")
     os.killpg(proc.pid, signal.SIGINT)
     line = _stopped(proc, workers)
@@ -245,9 +245,10 @@ def test_a_ctrl_c_while_the_local_cluster_starts_is_not_lost(tmp_path):
 
 def test_a_ctrl_c_while_the_workers_warm_up_is_one_line_claiming_no_table(tmp_path):
     """Ctrl-C once a worker imports the law (casadi: the warm-up, before any case runs): one line, no Dask error
-    about the closed scheduler, and no claim of a table that was never written."""
+    about the closed scheduler, and no claim of a table that was never written.  One worker: it is enough to be
+    busy when the scheduler closes."""
     out = tmp_path / "c"
-    proc = _start([*LONG_CASES, "--out", str(out)], tmp_path)
+    proc = _start([*LONG_CASES, "--workers", "1", "--out", str(out)], tmp_path)
     workers = _until(proc, lambda: [w for w in procs.local_workers(proc.pid) if procs.loaded(w, "_casadi")],
                      "a worker importing casadi")
     os.killpg(proc.pid, signal.SIGINT)
@@ -261,13 +262,13 @@ def test_the_signal_handlers_come_before_the_slow_imports(tmp_path):
     """SIGINT as soon as the command has its handlers (its SIGTERM handler is in place): it stops before the
     campaign module, Dask and the cluster are even loaded, no worker process ever starts."""
     out = tmp_path / "c"
-    proc = _start([*LONG_CASES, "--out", str(out)], tmp_path)
+    proc = _start([*LONG_CASES, "--workers", "2", "--out", str(out)], tmp_path)
     _until(proc, lambda: procs.catches(proc.pid, signal.SIGTERM), "the signal handlers")
     os.killpg(proc.pid, signal.SIGINT)
     started = []
     while proc.poll() is None:
         started += procs.local_workers(proc.pid)
-        time.sleep(0.005)
+        time.sleep(0.02)
     assert _stopped(proc) == "unicycle-cosim: interrupted before the campaign started (0 of 4 cases) (SIGINT)"
     assert started == [] and not out.exists()
 
