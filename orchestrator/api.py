@@ -92,7 +92,7 @@ class Result:
 
 
 def resolve_scenario(scenario, mpc_solver: str | None = None) -> Scenario:
-    """A ``Scenario``, a preset name or a TOML path; ``mpc_solver`` ("ipopt" or "sqp") overrides its [mpc] solver
+    """A ``Scenario``, a preset name or a TOML path; ``mpc_solver`` ("rti" or "ipopt") overrides its [mpc] solver
     (``ScenarioError`` for another value)."""
     sc = scenario if isinstance(scenario, Scenario) else Scenario.load(scenario)
     return sc if mpc_solver is None else sc.replace(mpc={"solver": mpc_solver})
@@ -123,7 +123,7 @@ def run(scenario="paper", variant: str = DEFAULT_VARIANT, engine: str = "fmpy", 
         run (default: in the system's temporary folder; see ``fmu_src.outputs.scratch``).
     kind : "python" (default: the pythonfmu FMUs) or "native" (the C FMUs, no Python at run time), fmpy engine
         only; recorded as ``fmu_kind`` in the summary (absent for an in-process run, which runs no FMU).
-    mpc_solver : "ipopt" or "sqp": overrides the scenario's [mpc] solver (default: the scenario's).
+    mpc_solver : "rti" or "ipopt": overrides the scenario's [mpc] solver (default: the scenario's).
 
     Raises
     ------

@@ -152,7 +152,7 @@ def _add_common(p: argparse.ArgumentParser, scenarios: list[str], variants, defa
     p.add_argument("--variant", default=default_variant, choices=variants,
                    help="controller variant (default: %(default)s)")
     p.add_argument("--mpc-solver", choices=solvers, help="the MPC's NLP solver (default: the scenario's [mpc] "
-                                                         "solver, ipopt in the presets)")
+                                                         "solver, rti in the presets)")
     p.add_argument("--quiet", action="store_true", help="no progress, no text summary")
     p.add_argument("--allow-unverified", action="store_true",
                    help="use a design whose a-posteriori LMI check failed (recorded in the design JSON)")
@@ -185,7 +185,7 @@ def _parser() -> argparse.ArgumentParser:
                                          "scenario, written as a design JSON."),
                        epilog=_epilog(_EXIT_STATUS.format(ok="", one="", three=""),
                                       ["design", "design --variant paper --out paper-design.json",
-                                       "design --scenario lap --mpc-solver sqp"]))
+                                       "design --scenario lap --mpc-solver ipopt"]))
     _add_common(p, *common)
     p.add_argument("--out", help="JSON file, in an existing folder (default: results/<scenario>-<variant>/"
                                  "design.json)")
