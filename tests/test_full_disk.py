@@ -17,10 +17,12 @@ from pathlib import Path
 from xml.etree import ElementTree
 
 import pytest
+from test_outputs import main as run_main  # the CLI in-process: (exit status, stderr)
+from test_outputs import one_line
 
 from fmu_src.design_document import Design
 from fmu_src.fmi import package
-from orchestrator import api, cli
+from orchestrator import api
 from orchestrator.cli import EXIT_FAILURE, EXIT_REPORT_UNWRITTEN, EXIT_USAGE
 
 FILLER = "filler"
@@ -77,17 +79,6 @@ def full(request, mounted, tmp_path, monkeypatch):
     finally:
         os.close(fd)
     return folder, lambda owner, name: None
-
-
-def run_main(capsys, *argv) -> tuple[int, str]:
-    code = cli.main([str(a) for a in argv])
-    return code, capsys.readouterr().err
-
-
-def one_line(err: str) -> str:
-    lines = err.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("unicycle-cosim: error: "), err
-    return lines[0]
 
 
 def left(folder: Path) -> list[str]:
