@@ -4,11 +4,11 @@ the MPC of correction 7 on the sliding dynamics (16) for the corrected variant.
 Both build their NLP once, as one symbolic problem solved by either of two solvers (``SOLVERS``):
 
 ``"rti"`` (the default of every path)
-    the real-time iteration (``RealTimeIteration``): one SQP iteration per sample with a full step, warm-started
-    from the previous sample's solution and multipliers; the exact Hessian of the Lagrangian is made positive
+    real-time iterations (``RealTimeIteration``): a fixed number (``ITERATIONS``) of SQP iterations per sample with
+    full steps, warm-started from the previous sample's solution and multipliers; the exact Hessian of the Lagrangian is made positive
     definite by eigenvalue clipping (casadi ``convexify``), and the QP is solved by the dense active-set solver
-    DAQP (casadi's ``daqp`` conic).  The work per sample is bounded (one linearisation, one QP of at most DAQP's
-    iteration limit); the native controller FMU runs the same two casadi functions as generated C
+    DAQP (casadi's ``daqp`` conic).  The work per sample is bounded (``ITERATIONS`` linearisations and QPs, each QP
+    of at most DAQP's iteration limit); the native controller FMU runs the same two casadi functions as generated C
     (``fmu_src.native.mpc_codegen``), to the last bit.
 ``"ipopt"``
     casadi's IPOPT interface (interior point) solved to convergence, warm-started from the previous solution and
@@ -60,6 +60,11 @@ _IPOPT_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 CONVEXIFY = {"strategy": "eigen-clip", "margin": 1e-3, "max_iter_eig": 1000}
 #: the QP solver of the real-time iteration (casadi conic plugin), with its default settings
 QP_SOLVER = "daqp"
+#: SQP iterations per sample, a fixed number (no convergence test, whose verdict could flip with rounding noise).
+#: One (the classic real-time iteration) left cases of the default campaign in the MPC for the whole 40 s that
+#: IPOPT settles in 3.6 s (case 592) or 22 s (case 215); with three, eight of the nine cases one left unsettled
+#: settle within its criteria (case 346 reaches 0.05 at 21.3 s, IPOPT at 20.0 s) (README, MPC)
+ITERATIONS = 3
 #: statuses of a real-time iteration
 RTI_OK, RTI_QP_FAILED, RTI_EVALUATION_FAILED = "QP_Solved", "QP_Failed", "Evaluation_Failed"
 #: the status of a solve that succeeded but took longer than its wall-clock budget
@@ -67,7 +72,8 @@ TIME_BUDGET_EXCEEDED = "Time_Budget_Exceeded"
 
 
 class RealTimeIteration:
-    """One SQP iteration of the NLP ``min f(w, p) s.t. lbx <= w <= ubx, lbg <= g(w, p) <= ubg`` with a full step.
+    """``ITERATIONS`` SQP iterations of the NLP ``min f(w, p) s.t. lbx <= w <= ubx, lbg <= g(w, p) <= ubg`` with
+    full steps (``step``); one of them (``iterate``):
 
     From the iterate w and the multipliers (lam_x, lam_g), with H = convexify(hess_w (f + lam_g' g)):
 
@@ -93,9 +99,9 @@ class RealTimeIteration:
             ["w", "p", "lam_g"], ["h", "g", "a", "lbx", "ubx", "lba", "uba"])
         self.qp = ca.conic(f"{name}_qp", QP_SOLVER, {"h": H.sparsity(), "a": J.sparsity()}, {"error_on_fail": False})
 
-    def step(self, w, p, lam_x, lam_g):
-        """(w + dw, lam_x, lam_g, status): the new iterate and the QP's multipliers, or the inputs unchanged
-        with the status of a failure (``RTI_QP_FAILED``, ``RTI_EVALUATION_FAILED``)."""
+    def iterate(self, w, p, lam_x, lam_g):
+        """One SQP iteration: (w + dw, lam_x, lam_g, status), the new iterate and the QP's multipliers, or the
+        inputs unchanged with the status of a failure (``RTI_QP_FAILED``, ``RTI_EVALUATION_FAILED``)."""
         try:
             qp = self.linearise(w=w, p=p, lam_g=lam_g)
         except RuntimeError:  # an evaluation error, e.g. the eigenvalue iteration did not converge
@@ -107,6 +113,16 @@ class RealTimeIteration:
         if not all(np.all(np.isfinite(v)) for v in new):
             return w, lam_x, lam_g, RTI_EVALUATION_FAILED
         return (*new, RTI_OK)
+
+    def step(self, w, p, lam_x, lam_g):
+        """``ITERATIONS`` iterations from (w, lam_x, lam_g) at p: the last iterate, or on a failure the inputs
+        unchanged with its status."""
+        w1, lam_x1, lam_g1 = w, lam_x, lam_g
+        for _ in range(ITERATIONS):
+            w1, lam_x1, lam_g1, status = self.iterate(w1, p, lam_x1, lam_g1)
+            if status != RTI_OK:
+                return w, lam_x, lam_g, status
+        return w1, lam_x1, lam_g1, RTI_OK
 
 
 def _solver_settings(design_mpc: dict, solver: str | None) -> tuple[str, float]:

@@ -214,31 +214,38 @@ def _p(e, ref):
 
 
 def test_rti_step_satisfies_the_kkt_conditions_of_its_qp(designs, ref0):
-    """The step dw of one real-time iteration solves the QP that ``linearise`` describes, checked with numpy alone:
-    H positive definite (the convexification), dw within its bounds, J dw within its bounds, stationarity
+    """Each SQP iteration's step dw solves the QP that ``linearise`` describes, checked with numpy alone: H positive
+    definite (the convexification), dw within its bounds, J dw within its bounds, stationarity
     H dw + g + J' lam_a + lam_x = 0, and each multiplier of the right sign and zero where its bound is inactive
-    (casadi's convention: lam < 0 at a lower bound, > 0 at an upper one).  Along a sequence of warm-started steps."""
+    (casadi's convention: lam < 0 at a lower bound, > 0 at an upper one).  Along the iterations of a sequence of
+    warm-started solves, whose result is the last iteration's."""
+    from fmu_src.mpc import ITERATIONS, RTI_OK
+
     d = designs["corrected"]
     mpc = _sliding(d, "rti")
     rti = mpc.rti
     e = np.array(d.e0, float)
-    for k in range(6):
-        w0, lx0, lg0 = (np.array(v, float) for v in mpc.warm_start().values())
-        qp = {k_: np.array(v) for k_, v in rti.linearise(w=w0, p=_p(e, ref0), lam_g=lg0).items()}
+    for k in range(4):
+        w, lx, lg = (np.array(v, float) for v in mpc.warm_start().values())
+        p = _p(e, ref0)
+        for _ in range(ITERATIONS):
+            qp = {k_: np.array(v) for k_, v in rti.linearise(w=w, p=p, lam_g=lg).items()}
+            w1, lx, lg, status = rti.iterate(w, p, lx, lg)
+            assert status == RTI_OK
+            dw, w = w1 - w, w1
+            H, g, J = qp["h"], qp["g"].ravel(), qp["a"]
+            assert np.allclose(H, H.T, rtol=0, atol=0) and np.linalg.eigvalsh(H).min() > 0.0
+            tol = 1e-7 * (1.0 + np.abs(g).max())
+            # DAQP's primal tolerance is 1e-6 in its own scaled variables: up to 6e-6 is seen on rows of norm 1.4
+            row = 1e-5 * (1.0 + np.linalg.norm(J, axis=1))
+            for x, lo, hi, lam, eps in ((dw, qp["lbx"].ravel(), qp["ubx"].ravel(), lx, 1e-6),
+                                        (J @ dw, qp["lba"].ravel(), qp["uba"].ravel(), lg, row)):
+                assert np.all(x >= lo - eps) and np.all(x <= hi + eps)
+                assert np.all(lam[x > lo + 10 * eps] >= -tol) and np.all(lam[x < hi - 10 * eps] <= tol)
+            np.testing.assert_allclose(H @ dw + g + J.T @ lg + lx, 0.0, atol=tol)
         res = mpc.solve(e, ref0)
         assert res.success, res.status
-        w1, lx, lg = (np.array(v, float) for v in mpc.warm_start().values())
-        dw = w1 - w0
-        H, g, J = qp["h"], qp["g"].ravel(), qp["a"]
-        assert np.allclose(H, H.T, rtol=0, atol=0) and np.linalg.eigvalsh(H).min() > 0.0
-        tol = 1e-7 * (1.0 + np.abs(g).max())
-        # DAQP's primal tolerance is 1e-6 in its own scaled variables: up to 6e-6 is seen on rows of norm 1.4
-        row = 1e-5 * (1.0 + np.linalg.norm(J, axis=1))
-        for x, lo, hi, lam, eps in ((dw, qp["lbx"].ravel(), qp["ubx"].ravel(), lx, 1e-6),
-                                    (J @ dw, qp["lba"].ravel(), qp["uba"].ravel(), lg, row)):
-            assert np.all(x >= lo - eps) and np.all(x <= hi + eps)
-            assert np.all(lam[x > lo + 10 * eps] >= -tol) and np.all(lam[x < hi - 10 * eps] <= tol)
-        np.testing.assert_allclose(H @ dw + g + J.T @ lg + lx, 0.0, atol=tol)
+        assert mpc.warm_start()["x0"] == w.tolist()  # the solve is these iterations
         e = res.states[1]  # the next sample starts from the predicted error
 
 

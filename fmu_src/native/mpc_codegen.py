@@ -30,7 +30,7 @@ from pathlib import Path
 import casadi as ca
 
 from fmu_src.design_document import VARIANTS, Design
-from fmu_src.mpc import RealTimeIteration
+from fmu_src.mpc import ITERATIONS, RealTimeIteration
 
 NATIVE_DIR = Path(__file__).resolve().parent
 #: the fixed part: the interface and its implementation on top of the generated tables
@@ -185,6 +185,7 @@ def _generated_header(mpcs: dict, budgets: dict) -> str:
         f"#define UNICYCLE_MPC_MAX_P {largest(1)}",
         f"#define UNICYCLE_MPC_MAX_G {largest(2)}",
         f"#define UNICYCLE_MPC_MAX_INSTANCES {MAX_INSTANCES}",
+        f"#define UNICYCLE_MPC_ITERATIONS {int(ITERATIONS)}",
         "",
         "#ifdef UNICYCLE_MPC_TABLES",
         f'#include "{CASADI_NAME}.h"',

@@ -1,13 +1,14 @@
-/* The MPC of mpc.h: one real-time iteration (fmu_src.mpc.RealTimeIteration) on top of the casadi-generated
- * functions linearise and qp of each variant.
+/* The MPC of mpc.h: UNICYCLE_MPC_ITERATIONS real-time SQP iterations per solve (fmu_src.mpc.RealTimeIteration) on
+ * top of the casadi-generated functions linearise and qp of each variant.
  *
  * Everything per variant (sizes, the bounds lbx, ubx as exact doubles for the warm-start reset, the time budget,
  * the generated entry points) comes from the table unicycle_mpc_variants of mpc_generated.h, written at build time
  * by fmu_src/native/mpc_codegen.py together with the generated functions.  This file holds no number of a design.
  *
- * A step: linearise(w, p, lam_g) gives the QP (H, grad f, J_g and the bounds of dw); qp solves it (DAQP, cold
- * start; its generated function returns non-zero when DAQP does not report an optimum); the new iterate is
- * w + dw with the QP's multipliers, accepted when every number is finite, exactly as RealTimeIteration.step.
+ * An iteration: linearise(w, p, lam_g) gives the QP (H, grad f, J_g and the bounds of dw); qp solves it (DAQP,
+ * cold start; its generated function returns non-zero when DAQP does not report an optimum); the new iterate is
+ * w + dw with the QP's multipliers, accepted when every number is finite, exactly as RealTimeIteration.iterate;
+ * a failure in any iteration fails the solve, the caller's arrays unchanged.
  *
  * Not thread-safe when instances are created or freed concurrently (the generated code's memory pools are plain
  * static counters); solves of distinct instances may run in parallel.  The generated incref/decref are not used:
@@ -56,7 +57,8 @@ struct UnicycleMPC {
     casadi_int *iw;
     casadi_real *work;
     double *qp[QP_N_PARTS]; /* the QP's data */
-    double *dw, *lam_x, *lam_a, cost;
+    double *dw, *lam_x, *lam_a, cost; /* the QP's solution */
+    double *w, *lam_x0, *lam_g0;      /* the current iterate and multipliers */
 };
 
 static const UnicycleMPCVariant *variant_of(int variant) {
@@ -88,6 +90,9 @@ static void release_all(UnicycleMPC *m) {
     free(m->dw);
     free(m->lam_x);
     free(m->lam_a);
+    free(m->w);
+    free(m->lam_x0);
+    free(m->lam_g0);
     free(m);
 }
 
@@ -114,7 +119,10 @@ UnicycleMPC *unicycle_mpc_new(int variant) {
     m->dw = (double *)calloc((size_t)v->n_w + 1, sizeof(double));
     m->lam_x = (double *)calloc((size_t)v->n_w + 1, sizeof(double));
     m->lam_a = (double *)calloc((size_t)v->n_g + 1, sizeof(double));
-    ok = ok && m->dw && m->lam_x && m->lam_a;
+    m->w = (double *)calloc((size_t)v->n_w + 1, sizeof(double));
+    m->lam_x0 = (double *)calloc((size_t)v->n_w + 1, sizeof(double));
+    m->lam_g0 = (double *)calloc((size_t)v->n_g + 1, sizeof(double));
+    ok = ok && m->dw && m->lam_x && m->lam_a && m->w && m->lam_x0 && m->lam_g0;
     if (ok) m->mem_linearise = v->linearise.checkout();
     if (ok && m->mem_linearise >= 0) m->mem_qp = v->qp.checkout();
     if (!ok || m->mem_linearise < 0 || m->mem_qp < 0) {
@@ -155,7 +163,8 @@ static double now_s(void) {
     return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
 }
 
-/* one real-time iteration into m->dw, m->lam_x, m->lam_a: 0 done, 1 an evaluation error or no optimal QP */
+/* one SQP iteration from (w, lam_x, lam_g) into m->dw, m->lam_x, m->lam_a: 0 done, 1 an evaluation error or no
+ * optimal QP */
 static int iterate(UnicycleMPC *m, const double *p, const double *w, const double *lam_x, const double *lam_g) {
     const UnicycleMPCVariant *v = m->v;
     int i;
@@ -188,22 +197,35 @@ static int iterate(UnicycleMPC *m, const double *p, const double *w, const doubl
 int unicycle_mpc_solve(UnicycleMPC *m, const double *p, double *w, double *lam_x, double *lam_g) {
     const UnicycleMPCVariant *v;
     double t0;
-    int failed, i;
+    int failed = 0, k, i;
     if (!m || !p || !w || !lam_x || !lam_g) return UNICYCLE_MPC_NO_MPC;
     v = m->v;
     t0 = now_s();
-    failed = iterate(m, p, w, lam_x, lam_g);
-    if (!failed)
-        for (i = 0; i < v->n_w; i++) m->dw[i] = w[i] + m->dw[i]; /* the new iterate */
+    /* UNICYCLE_MPC_ITERATIONS iterations from (w, lam_x, lam_g), each from the last (RealTimeIteration.step) */
+    for (i = 0; i < v->n_w; i++) {
+        m->w[i] = w[i];
+        m->lam_x0[i] = lam_x[i];
+    }
+    for (i = 0; i < v->n_g; i++) m->lam_g0[i] = lam_g[i];
+    for (k = 0; k < UNICYCLE_MPC_ITERATIONS && !failed; k++) {
+        failed = iterate(m, p, m->w, m->lam_x0, m->lam_g0);
+        if (!failed) {
+            for (i = 0; i < v->n_w; i++) m->w[i] = m->w[i] + m->dw[i]; /* the new iterate */
+            failed = !all_finite(m->w, v->n_w) || !all_finite(m->lam_x, v->n_w) || !all_finite(m->lam_a, v->n_g);
+        }
+        if (!failed) {
+            for (i = 0; i < v->n_w; i++) m->lam_x0[i] = m->lam_x[i];
+            for (i = 0; i < v->n_g; i++) m->lam_g0[i] = m->lam_a[i];
+        }
+    }
     m->last_solve_time = now_s() - t0;
-    if (failed || !all_finite(m->dw, v->n_w) || !all_finite(m->lam_x, v->n_w) || !all_finite(m->lam_a, v->n_g))
-        return UNICYCLE_MPC_FAILED;
+    if (failed) return UNICYCLE_MPC_FAILED;
     if (v->time_budget_s > 0.0 && m->last_solve_time > v->time_budget_s) return UNICYCLE_MPC_TIME_BUDGET;
     for (i = 0; i < v->n_w; i++) {
-        w[i] = m->dw[i];
-        lam_x[i] = m->lam_x[i];
+        w[i] = m->w[i];
+        lam_x[i] = m->lam_x0[i];
     }
-    for (i = 0; i < v->n_g; i++) lam_g[i] = m->lam_a[i];
+    for (i = 0; i < v->n_g; i++) lam_g[i] = m->lam_g0[i];
     return UNICYCLE_MPC_OK;
 }
 
