@@ -12,7 +12,9 @@
   under ``env -i PATH=/usr/bin:/bin``) give the signals and summary figures (times to the ms step, values to
   1e-9) of the in-process loop (``orchestrator.inprocess``: the Python law with the rti solver and ``plant_model``).
   That loop samples the reference where a master has the reference FMU, at t_(k-1) + h, which differs from k h in
-  the last bit at some steps (436 of the first 2000), so that both loops compute the same doubles.
+  the last bit at some steps (436 of the first 2000), so that both loops compute the same doubles.  The C master
+  also runs a random case whose parameters it sets itself (``--set``), reports its slowest controller doStep, and
+  refuses a malformed ``--set``.
 * FMU state: save at 1 s (an MPC instant), 1.025 s (inside an MPC application interval, the command held), 5 s
   (state feedback); restore; the continuation is bit-identical, also from the serialised state in a fresh instance.
 * Bad inputs in MPC and in feedback mode are fmi2Error with a message naming the input.
@@ -23,6 +25,7 @@ import ctypes
 import json
 import math
 import shutil
+import subprocess
 import warnings
 import zipfile
 from pathlib import Path
@@ -268,6 +271,55 @@ def test_c_loop_master_runs_the_native_fmus_without_python(native_dirs, rti_scen
     signals = read_csv(tmp_path / "loop.csv")
     assert signals.size == steps + 1
     assert_same_loop(signals, python_loop, rti_scenario)
+
+
+def test_c_loop_master_sets_a_case_and_reports_the_worst_controller_step(native_dirs, rti_designs, tmp_path):
+    """``--set`` gives the FMUs a case's parameters before initialisation (a random case's start pose and
+    perturbations, one sinusoidal, one piecewise-random: Real, Integer and String parameters), so that the C loop
+    runs that case: its first row is the case's start pose, and its 3 s are the in-process run of the case under the
+    design the native FMUs carry.  The master reports its slowest controller doStep and when it began."""
+    from c_loop import compile_loop, loop_figures, run_loop
+
+    from fmu_src.fmi.package import start_values
+
+    paper = Scenario.preset("paper")
+    case = random_case(paper, 0)
+    assert case.pose0 != paper.pose0 and case.d2.to_dict()["kind"] == "piecewise_random"
+    exe = compile_loop(tmp_path)
+    steps = 3000
+    proc = run_loop(exe, native_dirs, steps, DT, tmp_path / "loop.csv", start_values(case, VARIANT))
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    signals = read_csv(tmp_path / "loop.csv")
+    assert tuple(float(signals[n][0]) for n in POSE) == case.pose0
+    assert_same_loop(signals, in_process(case, rti_designs[VARIANT], steps * DT), case)
+    figures = loop_figures(proc.stdout)
+    assert proc.stdout.splitlines()[-1] == "DONE" and figures["STEPS"] == steps
+    assert 0.0 < figures["WORST_STEP_S"] <= figures["WALL_S"]
+    k = round(figures["WORST_STEP_AT"] / DT)
+    assert 0 <= k <= steps and figures["WORST_STEP_AT"] == k * DT
+
+
+@pytest.mark.parametrize("option,status,message", [
+    ("r:2.0=abc", 1, "--set r:I.VR=VALUE takes a number"),
+    ("i:2.0=4294967296", 1, "takes a 32-bit integer"),
+    ("b:2.0=yes", 1, "takes 0, 1, false or true"),
+    ("x:2.0=1", 1, "expected a type r, i, b or s"),
+    ("r:3.0=1", 1, "the index of an --fmu given before"),
+    ("r:2.0", 1, "expected --set T:I.VR=VALUE"),
+    ("kind", 2, "fmi2ExitInitializationMode of UnicycleReference"),
+], ids=["real", "integer", "boolean", "type", "index", "no-value", "refused-by-the-fmu"])
+def test_c_loop_master_refuses_a_bad_setting(native_dirs, tmp_path, option, status, message):
+    """A malformed ``--set`` is a usage error (exit 1); a value the FMU refuses fails its initialisation (exit 2):
+    here the reference FMU's kind set to a String it does not know."""
+    from c_loop import compile_loop, loop_arguments
+
+    exe = compile_loop(tmp_path)
+    if option == "kind":
+        args = loop_arguments(native_dirs, 10, DT, tmp_path / "loop.csv", {"UnicycleReference": {"kind": "spiral"}})
+    else:
+        args = loop_arguments(native_dirs, 10, DT, tmp_path / "loop.csv") + ["--set", option]
+    proc = subprocess.run([str(exe), *args], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == status and message in proc.stderr, proc.stderr
 
 
 # ------------------------------------------------------------------ FMU state

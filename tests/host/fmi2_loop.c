@@ -8,10 +8,15 @@
  * the recorded variables as a CSV in the fmi-cross-check layout.  Nothing in it knows the product's models.
  *
  * Usage:
- *   fmi2_loop --fmu DIR ... --connect T:I.VR>J.VR ... --record T:I.VR=COLUMN ... [--steps N] [--dt H] [--out F]
+ *   fmi2_loop --fmu DIR ... [--set T:I.VR=VALUE ...] --connect T:I.VR>J.VR ... --record T:I.VR=COLUMN ...
+ *             [--steps N] [--dt H] [--out F]
  *
  *   --fmu DIR              an extracted FMU; the FMUs are numbered 0, 1, ... in the order of the --fmu options,
  *                          which is the stepping order (at most 8)
+ *   --set T:I.VR=VALUE     variable VR of FMU I is set to VALUE after fmi2Instantiate, before
+ *                          fmi2SetupExperiment and initialisation: a parameter or start value (the case of a
+ *                          campaign); T is r Real, i Integer (32 bits), b Boolean (0, 1, false or true) or
+ *                          s String (VALUE as written, to the end of the argument); in the order given
  *   --connect T:I.VR>J.VR  output VR of FMU I feeds input VR of FMU J; T is the type: r Real, i Integer, b Boolean
  *   --record T:I.VR=COLUMN a CSV column: variable VR of FMU I, of type T
  *   --steps N, --dt H      N communication steps of H (defaults 1000 and 1e-3)
@@ -23,9 +28,14 @@
  * the other FMUs' outputs at t_k with FMU 0's outputs computed from them: the rows of orchestrator.cosim's
  * Gauss-Seidel master when the controller comes first.
  *
- * Output on stdout: "STEPS <N>", "WALL_S <seconds of the loop, CSV writing excluded>", "DONE".  Log messages of
- * the FMUs go to stderr.  Exit status: 0 when every FMI call returned fmi2OK or fmi2Warning, 2 when one did not
- * (the call, the FMU and the time on stderr), 1 for a bad command line or an unreadable FMU.
+ * Every I of an option names an --fmu given before it.
+ *
+ * Output on stdout: "STEPS <N>", "WALL_S <seconds of the loop, CSV writing excluded>", "WORST_STEP_S <seconds>"
+ * and "WORST_STEP_AT <t>" (the slowest fmi2DoStep of FMU 0, the controller, timed alone with CLOCK_MONOTONIC, and
+ * the communication point t_k it started from: the worst case of its execution time seen in this run, against the
+ * communication step), "DONE".  Log messages of the FMUs go to stderr.  Exit status: 0 when every FMI call
+ * returned fmi2OK or fmi2Warning, 2 when one did not (the call, the FMU and the time on stderr), 1 for a bad
+ * command line or an unreadable FMU.
  */
 #define _XOPEN_SOURCE 700
 #include <dlfcn.h>
@@ -64,11 +74,13 @@ typedef fmi2Status fGetReal(fmi2Component, const fmi2ValueReference *, size_t, f
 typedef fmi2Status fSetReal(fmi2Component, const fmi2ValueReference *, size_t, const fmi2Real *);
 typedef fmi2Status fGetInteger(fmi2Component, const fmi2ValueReference *, size_t, fmi2Integer *);
 typedef fmi2Status fSetInteger(fmi2Component, const fmi2ValueReference *, size_t, const fmi2Integer *);
+typedef fmi2Status fSetString(fmi2Component, const fmi2ValueReference *, size_t, const fmi2String *);
 typedef fmi2Status fDoStep(fmi2Component, fmi2Real, fmi2Real, fmi2Boolean);
 
 #define MAX_FMUS 8
 #define MAX_LINKS 256
 #define MAX_COLUMNS 256
+#define MAX_SETS 256
 
 typedef struct {
     char dir[PATH_MAX];
@@ -83,6 +95,7 @@ typedef struct {
     fSetReal *setReal;
     fGetInteger *getInteger, *getBoolean;
     fSetInteger *setInteger, *setBoolean;
+    fSetString *setString;
     fDoStep *doStep;
 } Fmu;
 
@@ -94,10 +107,22 @@ typedef struct {
     char label[128];
 } Port;
 
+/* a --set: variable `vr` of FMU `fmu` gets a value of its type before initialisation */
+typedef struct {
+    char type; /* r, i, b or s */
+    int fmu;
+    fmi2ValueReference vr;
+    fmi2Real real;
+    fmi2Integer integer; /* Integer, or Boolean as 0 / 1 */
+    const char *string;  /* in argv */
+} Setting;
+
 static Fmu fmus[MAX_FMUS];
 static int n_fmus = 0;
 static Port links[MAX_LINKS], columns[MAX_COLUMNS];
 static size_t n_links = 0, n_columns = 0;
+static Setting settings[MAX_SETS];
+static size_t n_settings = 0;
 
 static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
                    fmi2String message, ...) {
@@ -143,11 +168,57 @@ static const char *parse_port(const char *text, int *fmu, fmi2ValueReference *vr
     return end;
 }
 
-/* "T:" -> T (r, i or b); returns the text after the colon */
-static const char *parse_type(const char *text, char *type) {
-    if (!strchr("rib", text[0]) || !text[0] || text[1] != ':') usage("expected a type r, i or b and ':'");
+/* "T:" -> T, one of `types` (r, i, b; s for --set); returns the text after the colon */
+static const char *parse_type(const char *text, const char *types, char *type) {
+    if (!text[0] || !strchr(types, text[0]) || text[1] != ':')
+        usage(strchr(types, 's') ? "expected a type r, i, b or s and ':'" : "expected a type r, i or b and ':'");
     *type = text[0];
     return text + 2;
+}
+
+/* "--set T:I.VR=VALUE" -> a Setting, VALUE checked against the type */
+static void parse_setting(const char *arg, Setting *s) {
+    const char *p = parse_port(parse_type(arg, "ribs", &s->type), &s->fmu, &s->vr);
+    char *end;
+    long i;
+    if (*p != '=') usage("expected --set T:I.VR=VALUE");
+    p++;
+    switch (s->type) {
+    case 'r':
+        s->real = strtod(p, &end);
+        if (!*p || *end) usage("--set r:I.VR=VALUE takes a number");
+        break;
+    case 'i':
+        i = strtol(p, &end, 10);
+        if (!*p || *end || i < INT_MIN || i > INT_MAX) usage("--set i:I.VR=VALUE takes a 32-bit integer");
+        s->integer = (fmi2Integer)i;
+        break;
+    case 'b':
+        if (!strcmp(p, "1") || !strcmp(p, "true")) s->integer = 1;
+        else if (!strcmp(p, "0") || !strcmp(p, "false")) s->integer = 0;
+        else usage("--set b:I.VR=VALUE takes 0, 1, false or true");
+        break;
+    default:
+        s->string = p;
+    }
+}
+
+/* a --set applied to its (instantiated) FMU */
+static void apply_setting(const Setting *s) {
+    Fmu *f = &fmus[s->fmu];
+    switch (s->type) {
+    case 'r':
+        check(f->setReal(f->c, &s->vr, 1, &s->real), "fmi2SetReal (--set)", f, 0.0);
+        break;
+    case 'i':
+        check(f->setInteger(f->c, &s->vr, 1, &s->integer), "fmi2SetInteger (--set)", f, 0.0);
+        break;
+    case 'b':
+        check(f->setBoolean(f->c, &s->vr, 1, &s->integer), "fmi2SetBoolean (--set)", f, 0.0);
+        break;
+    default:
+        check(f->setString(f->c, &s->vr, 1, &s->string), "fmi2SetString (--set)", f, 0.0);
+    }
 }
 
 static char *read_file(const char *path) {
@@ -194,10 +265,11 @@ static void *sym(Fmu *f, const char *name) {
     return p;
 }
 
-/* load, instantiate, initialise */
+/* load, instantiate, apply the --set options of this FMU, initialise */
 static void start(Fmu *f) {
     char path[PATH_MAX + 512], uri[PATH_MAX + 32], guid[256];
     char *xml;
+    size_t k;
     snprintf(path, sizeof path, "%s/modelDescription.xml", f->dir);
     xml = read_file(path);
     if (!xml || xml_attr(xml, "modelIdentifier", f->id, sizeof f->id) || xml_attr(xml, "guid", guid, sizeof guid)) {
@@ -225,6 +297,7 @@ static void start(Fmu *f) {
     *(void **)&f->setInteger = sym(f, "fmi2SetInteger");
     *(void **)&f->getBoolean = sym(f, "fmi2GetBoolean");
     *(void **)&f->setBoolean = sym(f, "fmi2SetBoolean");
+    *(void **)&f->setString = sym(f, "fmi2SetString");
     *(void **)&f->doStep = sym(f, "fmi2DoStep");
     f->c = f->instantiate(f->id, fmi2CoSimulation, guid, uri, &callbacks, 0, 0);
     if (!f->c) {
@@ -232,6 +305,8 @@ static void start(Fmu *f) {
         printf("FAILED fmi2Instantiate %s\n", f->id);
         exit(2);
     }
+    for (k = 0; k < n_settings; k++)
+        if (&fmus[settings[k].fmu] == f) apply_setting(&settings[k]);
     check(f->setupExperiment(f->c, 0, 0.0, 0.0, 0, 0.0), "fmi2SetupExperiment", f, 0.0);
     check(f->enterInit(f->c), "fmi2EnterInitializationMode", f, 0.0);
     check(f->exitInit(f->c), "fmi2ExitInitializationMode", f, 0.0);
@@ -250,10 +325,19 @@ static double get(Fmu *f, char type, fmi2ValueReference vr, double t) {
     return type == 'b' ? (double)(i != 0) : (double)i;
 }
 
-/* the inputs of FMU `to` from the current outputs of their sources, then its step */
-static void step(int to, double t, double h) {
+static double seconds(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+/* the inputs of FMU `to` from the current outputs of their sources, then its step; returns the seconds of the
+ * fmi2DoStep call alone */
+static double step(int to, double t, double h) {
     Fmu *f = &fmus[to];
     size_t k;
+    double t0, elapsed;
+    fmi2Status st;
     for (k = 0; k < n_links; k++) {
         const Port *l = &links[k];
         Fmu *src = &fmus[l->from];
@@ -267,7 +351,11 @@ static void step(int to, double t, double h) {
                   l->type == 'i' ? "fmi2SetInteger" : "fmi2SetBoolean", f, t);
         }
     }
-    check(f->doStep(f->c, t, h, 1), "fmi2DoStep", f, t);
+    t0 = seconds();
+    st = f->doStep(f->c, t, h, 1);
+    elapsed = seconds() - t0;
+    check(st, "fmi2DoStep", f, t);
+    return elapsed;
 }
 
 static void write_csv(const char *path, const double *rows, long n_rows) {
@@ -296,15 +384,9 @@ static void write_csv(const char *path, const double *rows, long n_rows) {
     }
 }
 
-static double seconds(void) {
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
-}
-
 int main(int argc, char **argv) {
     const char *out = NULL;
-    double h = 1e-3, t0, wall;
+    double h = 1e-3, t0, wall, worst = 0.0, worst_at = 0.0;
     double *rows;
     long n = 1000, k;
     int a, i;
@@ -318,12 +400,15 @@ int main(int argc, char **argv) {
             if (n_fmus == MAX_FMUS) usage("too many FMUs");
             if (!realpath(arg, fmus[n_fmus].dir)) usage("an FMU folder does not exist");
             n_fmus++;
+        } else if (!strcmp(opt, "--set")) {
+            if (n_settings == MAX_SETS) usage("too many --set options");
+            parse_setting(arg, &settings[n_settings++]);
         } else if (!strcmp(opt, "--connect")) {
             Port *l;
             const char *p;
             if (n_links == MAX_LINKS) usage("too many connections");
             l = &links[n_links];
-            p = parse_port(parse_type(arg, &l->type), &l->from, &l->from_vr);
+            p = parse_port(parse_type(arg, "rib", &l->type), &l->from, &l->from_vr);
             if (*p != '>') usage("expected --connect T:I.VR>J.VR");
             p = parse_port(p + 1, &l->to, &l->to_vr);
             if (*p) usage("expected --connect T:I.VR>J.VR");
@@ -333,7 +418,7 @@ int main(int argc, char **argv) {
             const char *p;
             if (n_columns == MAX_COLUMNS) usage("too many columns");
             col = &columns[n_columns];
-            p = parse_port(parse_type(arg, &col->type), &col->from, &col->from_vr);
+            p = parse_port(parse_type(arg, "rib", &col->type), &col->from, &col->from_vr);
             if (*p != '=' || !p[1] || strlen(p + 1) >= sizeof col->label || strchr(p + 1, '"'))
                 usage("expected --record T:I.VR=COLUMN (a column name without quotes)");
             strcpy(col->label, p + 1);
@@ -359,7 +444,11 @@ int main(int argc, char **argv) {
     for (k = 0; k <= n; k++) {
         double t = (double)k * h, *row = rows + (size_t)k * (n_columns + 1);
         size_t j;
-        step(0, t, h);
+        double elapsed = step(0, t, h);
+        if (elapsed > worst) {
+            worst = elapsed;
+            worst_at = t;
+        }
         row[0] = t;
         for (j = 0; j < n_columns; j++) row[j + 1] = get(&fmus[columns[j].from], columns[j].type, columns[j].from_vr, t);
         if (k < n)
@@ -374,6 +463,6 @@ int main(int argc, char **argv) {
     }
     if (out) write_csv(out, rows, n + 1);
     free(rows);
-    printf("STEPS %ld\nWALL_S %.9f\nDONE\n", n, wall);
+    printf("STEPS %ld\nWALL_S %.9f\nWORST_STEP_S %.9f\nWORST_STEP_AT %.17g\nDONE\n", n, wall, worst, worst_at);
     return 0;
 }
