@@ -48,6 +48,14 @@ def constraint_report(t: np.ndarray, values: np.ndarray, lower: float, upper: fl
     }
 
 
+def mpc_solve_times(signals: np.ndarray) -> np.ndarray:
+    """The measured MPC solve times of a run: ``mpc_solve_time`` at the rows where ``mpc_calls`` grows (a solve at
+    that step), where positive (a solve refused before it started measures nothing)."""
+    new_solve = np.nonzero(np.diff(signals["mpc_calls"], prepend=0) > 0)[0]
+    solves = signals["mpc_solve_time"][new_solve]
+    return solves[solves > 0.0]
+
+
 def tracking_verdict(tracking: dict, stop_time: float) -> tuple[bool, str]:
     """Whether the run tracked the reference, and one sentence saying so.
 
@@ -92,9 +100,7 @@ def summarise(signals: np.ndarray, scenario, variant: str, engine: str, wall_tim
     last = t >= t[-1] - window - 0.5 * step_size
     finite = bool(all(np.all(np.isfinite(signals[n])) for n in signals.dtype.names))
     calls = signals["mpc_calls"]
-    new_solve = np.nonzero(np.diff(calls, prepend=0) > 0)[0]
-    solves = signals["mpc_solve_time"][new_solve]
-    solves = solves[solves > 0.0]
+    solves = mpc_solve_times(signals)
     mode_mpc = np.nonzero(signals["mode"] == 1)[0]
     held = np.count_nonzero(signals["mode"][:-1] == 1)  # row k's command is held over [t_k, t_k+1)
     tracking = {

@@ -48,11 +48,12 @@ def _value(typ: str, value) -> str:
 
 
 def loop_arguments(fmu_dirs: dict[str, Path], steps: int, dt: float, out: Path,
-                   settings: dict[str, dict] | None = None) -> list[str]:
+                   settings: dict[str, dict] | None = None, columns=None) -> list[str]:
     """The command line of the C loop master for the extracted FMUs ``fmu_dirs`` ({model name: folder}):
     the FMUs in the sequential order, ``settings`` ({model name: {variable name: value}}, the layout of
-    ``fmu_src.fmi.package.start_values``) as ``--set`` options, the loop's connections and every result column, by
-    value reference.  A variable the FMU does not have raises KeyError."""
+    ``fmu_src.fmi.package.start_values``) as ``--set`` options, the loop's connections and the result columns
+    ``columns`` (default: every one, ``COLUMN_SOURCES``), by value reference.  A variable the FMU does not have
+    raises KeyError."""
     index = {element: i for i, element in enumerate(SEQUENTIAL_ORDER)}
     variables = {}
     args = []
@@ -73,18 +74,19 @@ def loop_arguments(fmu_dirs: dict[str, Path], steps: int, dt: float, out: Path,
     for c in CONNECTIONS:
         typ, src = ref(c.source, c.source_var)
         args += ["--connect", f"{typ}:{src}>{ref(c.target, c.target_var)[1]}"]
-    for column, element in COLUMN_SOURCES.items():
-        typ, src = ref(element, column)
+    for column in COLUMN_SOURCES if columns is None else columns:
+        typ, src = ref(COLUMN_SOURCES[column], column)
         args += ["--record", f"{typ}:{src}={column}"]
     return args + ["--steps", str(steps), "--dt", repr(dt), "--out", str(out)]
 
 
 def run_loop(exe: Path, fmu_dirs: dict[str, Path], steps: int, dt: float, out: Path,
-             settings: dict[str, dict] | None = None, wrapper: tuple[str, ...] = ()) -> subprocess.CompletedProcess:
-    """Run the C loop master with an empty environment (``env -i PATH=/usr/bin:/bin``); ``settings`` as in
-    ``loop_arguments``; ``wrapper`` is a command that runs it (e.g. ``("chrt", "--fifo", "50")``)."""
+             settings: dict[str, dict] | None = None, wrapper: tuple[str, ...] = (),
+             columns=None) -> subprocess.CompletedProcess:
+    """Run the C loop master with an empty environment (``env -i PATH=/usr/bin:/bin``); ``settings`` and
+    ``columns`` as in ``loop_arguments``; ``wrapper`` is a command that runs it (e.g. ``("chrt", "--fifo", "50")``)."""
     return subprocess.run(["env", "-i", "PATH=/usr/bin:/bin", *wrapper, str(exe),
-                           *loop_arguments(fmu_dirs, steps, dt, out, settings)],
+                           *loop_arguments(fmu_dirs, steps, dt, out, settings, columns)],
                           capture_output=True, text=True, timeout=1800)
 
 
