@@ -172,6 +172,37 @@ def test_libcosim_from_the_osp_file(osp_run, jacobi, scenario, fmu_dirs, product
         assert got[key] == pytest.approx(ref[key], rel=1e-9), key
 
 
+def test_libcosim_from_the_ssp_file_equals_the_osp_file(product_fmu_dir, osp_run):
+    from libcosimpy.CosimExecution import CosimExecution
+
+    ssp = libcosim_run(CosimExecution.from_ssp_file(str(product_fmu_dir / "UnicycleLoop.ssp")), N, DT)
+    assert max(max_differences(ssp, osp_run).values()) == 0.0
+    assert_same_solve_instants(ssp, osp_run)
+
+
+def test_libcosim_applies_the_files_parameter_values(product_fmu_dir, tmp_path):
+    """The parameter values in the SSP (SSV bindings) and the OSP file (initial values) are the ones libcosim
+    uses: a changed x0 is the pose the controller is given at t_0."""
+    from libcosimpy.CosimExecution import CosimExecution
+
+    folder = tmp_path / "fmus"
+    shutil.copytree(product_fmu_dir, folder)
+    osp = folder / "OspSystemStructure.xml"
+    osp.write_text(re.sub(r'(<InitialValue variable="x0">\s*<Real value=")1.5"', r'\g<1>0.25"', osp.read_text()))
+    ssp = folder / "UnicycleLoop.ssp"
+    with zipfile.ZipFile(product_fmu_dir / "UnicycleLoop.ssp") as zin, zipfile.ZipFile(ssp, "w") as zout:
+        for name in zin.namelist():
+            data = zin.read(name)
+            if name == "SystemStructure.ssd":
+                data = re.sub(rb'(<ssv:Parameter name="x0">\s*<ssv:Real value=")1.5"', rb'\g<1>0.75"', data)
+            zout.writestr(name, data)
+    assert osp.read_text().count('"0.25"') == 1 and b'"0.75"' in zipfile.ZipFile(ssp).read("SystemStructure.ssd")
+    for execution, x0 in ((CosimExecution.from_osp_config_file(str(osp)), 0.25),
+                          (CosimExecution.from_ssp_file(str(ssp)), 0.75)):
+        first = libcosim_run(execution, 2, DT)
+        assert first["x"][0] == x0 and first["y"][0] == 1.5
+
+
 # ----------------------------------------------------------------------------------------------- fmpy.ssp
 def test_fmpy_simulate_ssp_runs_the_package_but_is_not_the_jacobi_master(product_fmu_dir, jacobi, scenario,
                                                                          designs):
