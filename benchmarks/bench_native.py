@@ -72,7 +72,8 @@ def _cc(source: Path, exe: Path) -> Path:
     return exe
 
 
-def _extract(fmu_dir: Path, into: Path) -> dict[str, Path]:
+def extract(fmu_dir: Path, into: Path) -> dict[str, Path]:
+    """The FMUs of ``fmu_dir`` (the container FMU left out) extracted into ``into``: {model name: folder}."""
     dirs = {}
     for fmu in sorted(fmu_dir.glob("*.fmu")):
         if fmu.stem == "UnicycleLoop":
@@ -202,7 +203,7 @@ def main() -> None:
         packaging("native").ensure_built(sc_native, VARIANT, dirs["native"])
         t2 = time.perf_counter()
         scratch = Path(tmp) / "extracted"
-        dirs_native = _extract(dirs["native"], scratch)
+        dirs_native = extract(dirs["native"], scratch)
         c_exe = _cc(ROOT / "tests" / "host" / "fmi2_loop.c", Path(tmp) / "fmi2_loop")
         step_exe = _cc(HERE / "native_step.c", Path(tmp) / "native_step")
         walls, process, worst, solves = rounds(sc_python, sc_native, dirs, c_exe, dirs_native, args.repeat,
