@@ -385,8 +385,8 @@ def test_a_case_that_raises_or_times_out_is_tried_twice_then_recorded(campaign):
     bad = campaign.scenario_dict(0)
     bad["initial"]["pose"] = [9.0, 0.0, 0.0]  # outside the workspace
     tasks = [{"case": 0, "variant": "corrected", "engine": "in-process", "scenario": bad, "timeout": 60.0},
-             {"case": 1, "variant": "corrected", "engine": "in-process", "scenario": campaign.scenario_dict(1),
-              "timeout": 0.2},
+             {"case": 1, "variant": "corrected", "engine": "in-process",  # 40,000 steps: over 0.5 s on any machine
+              "scenario": {**campaign.scenario_dict(1), "stop_time": 40.0}, "timeout": 0.05},
              {"case": 2, "variant": "corrected", "engine": "in-process",
               "scenario": {**campaign.scenario_dict(2), "stop_time": 0.2}, "timeout": 60.0}]
     raised, slow, fine = run_batch(tasks)
@@ -394,8 +394,8 @@ def test_a_case_that_raises_or_times_out_is_tried_twice_then_recorded(campaign):
     assert raised["error"].startswith("ScenarioError: initial.pose: (x0, y0) = (9, 0) lies outside the workspace")
     assert "Traceback (most recent call last)" in raised["traceback"]
     assert slow["summary"] is None and slow["attempts"] == 2
-    assert re.fullmatch(r"timed out: longer than case_timeout = 0.2 s of wall time \(stopped (at t = [0-9.]+ s of "
-                        r"5 s|while designing the controller)\)", slow["error"]), slow["error"]
+    assert re.fullmatch(r"timed out: longer than case_timeout = 0.05 s of wall time \(stopped (at t = [0-9.]+ s of "
+                        r"40 s|while designing the controller)\)", slow["error"]), slow["error"]
     assert fine["summary"]["stop_time"] == 0.2 and fine["attempts"] == 1
 
 
