@@ -88,11 +88,10 @@ def libcosim_run(execution, steps: int, step: float) -> np.ndarray:
     return out
 
 
-def jacobi_on(fmu_paths: dict, times: np.ndarray, workdir, zero_start: bool = False) -> np.ndarray:
+def jacobi_on(fmu_paths: dict, times: np.ndarray, workdir) -> np.ndarray:
     """The orchestrator's Jacobi master (``orchestrator.cosim.simulate``, master "jacobi") on another clock: the
     same calls, in the same order, with ``fmi2DoStep(times[k], times[k + 1] - times[k])``; one row per point of
-    ``times[:-1]`` (the last point only ends the last step).  ``fmu_paths``: {model name: FMU file}.
-    ``zero_start``: the first step's inputs are 0.0 instead of the FMUs' initial outputs."""
+    ``times[:-1]`` (the last point only ends the last step).  ``fmu_paths``: {model name: FMU file}."""
     from orchestrator.cosim import Slave
     from orchestrator.results import to_array
 
@@ -108,8 +107,6 @@ def jacobi_on(fmu_paths: dict, times: np.ndarray, workdir, zero_start: bool = Fa
         for p in ports:
             p.bind()
         pose, refv, cmd = plant_out.get(), ref_out.get(), ctrl_out.get()
-        if zero_start:
-            pose, refv, cmd = [0.0] * len(pose), [0.0] * len(refv), [0.0] * len(cmd)
         rows = []
         for t, h in zip(times[:-1].tolist(), np.diff(times).tolist()):
             ctrl_in.set(pose + refv)

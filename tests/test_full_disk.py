@@ -85,33 +85,20 @@ def left(folder: Path) -> list[str]:
     return sorted(p.name for p in folder.iterdir() if p.name != FILLER)
 
 
-def test_design_on_a_full_disk(full, capsys):
+@pytest.mark.parametrize("command, where, what, name", [
+    (("design", "--out", "{out}", "--quiet"), (Design, "to_json"), "the design file", "design.json"),
+    (("run", "--in-process", "--stop-time", "0.2", "--quiet", "--out", "{out}"), (api, "write_csv"),
+     "the results folder", "res"),
+    (("build", "--out-dir", "{out}", "--quiet"), (package, "build_fmu"), "the FMU folder", "fmus"),
+], ids=["design", "run", "build"])
+def test_a_full_disk_is_one_line_naming_the_output(full, capsys, command, where, what, name):
+    """Design, run and build on a full disk: exit 1, one line naming the output and the cause, nothing left."""
     folder, inject = full
-    inject(Design, "to_json")
-    out = folder / "design.json"
-    code, err = run_main(capsys, "design", "--out", out, "--quiet")
+    inject(*where)
+    out = folder / name
+    code, err = run_main(capsys, *(str(out) if a == "{out}" else a for a in command))
     assert code == EXIT_FAILURE
-    assert one_line(err).startswith(f"unicycle-cosim: error: cannot write the design file '{out}': {NO_SPACE}")
-    assert left(folder) == []
-
-
-def test_run_on_a_full_disk(full, capsys):
-    folder, inject = full
-    inject(api, "write_csv")
-    out = folder / "res"
-    code, err = run_main(capsys, "run", "--in-process", "--stop-time", "0.2", "--quiet", "--out", out)
-    assert code == EXIT_FAILURE
-    assert one_line(err).startswith(f"unicycle-cosim: error: cannot write the results folder '{out}': {NO_SPACE}")
-    assert left(folder) == []
-
-
-def test_build_on_a_full_disk(full, capsys):
-    folder, inject = full
-    inject(package, "build_fmu")
-    out = folder / "fmus"
-    code, err = run_main(capsys, "build", "--out-dir", out, "--quiet")
-    assert code == EXIT_FAILURE
-    assert one_line(err).startswith(f"unicycle-cosim: error: cannot write the FMU folder '{out}': {NO_SPACE}")
+    assert one_line(err).startswith(f"unicycle-cosim: error: cannot write {what} '{out}': {NO_SPACE}")
     assert left(folder) == []
 
 

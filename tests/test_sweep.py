@@ -77,15 +77,8 @@ def _start(args, cwd: Path) -> subprocess.Popen:
 
 
 def _wait_rows(proc: subprocess.Popen, table: Path, n: int) -> list[dict]:
-    deadline = time.monotonic() + PATIENCE
-    while len(rows := _rows(table)) < n:
-        if proc.poll() is not None:
-            pytest.fail(f"the sweep ended (exit {proc.returncode}) with {len(rows)} rows:\n{proc.stderr.read()}")
-        if time.monotonic() > deadline:
-            os.killpg(proc.pid, signal.SIGKILL)
-            pytest.fail(f"the sweep did not reach {n} rows in {PATIENCE:.0f} s")
-        time.sleep(0.05)
-    return rows
+    """The table's rows once it holds at least ``n`` (``_until``)."""
+    return _until(proc, lambda: rows if len(rows := _rows(table)) >= n else None, f"{n} rows")
 
 
 def _leftovers(folder: Path) -> list[str]:
