@@ -5,21 +5,21 @@ Both build their NLP once, as one symbolic problem solved by either of two solve
 
 ``"rti"`` (the default of every path)
     real-time iterations (``RealTimeIteration``): a fixed number (``ITERATIONS``) of SQP iterations per sample with
-    full steps, warm-started from the previous sample's solution and multipliers; the exact Hessian of the Lagrangian is made positive
-    definite by eigenvalue clipping (casadi ``convexify``), and the QP is solved by the dense active-set solver
-    DAQP (casadi's ``daqp`` conic).  The work per sample is bounded (``ITERATIONS`` linearisations and QPs, each QP
-    of at most DAQP's iteration limit); the native controller FMU runs the same two casadi functions as generated C
-    (``fmu_src.native.mpc_codegen``), to the last bit.
+    full steps, warm-started from the previous sample's solution and multipliers; the exact Hessian of the
+    Lagrangian is made positive definite by eigenvalue clipping (casadi ``convexify``), and each QP is solved by the
+    dense active-set solver DAQP (casadi's ``daqp`` conic).  The work per sample is bounded (``ITERATIONS``
+    linearisations and QPs, each QP of at most DAQP's iteration limit); the native controller FMU runs the same two
+    casadi functions as generated C (``fmu_src.native.mpc_codegen``), to the last bit.
 ``"ipopt"``
     casadi's IPOPT interface (interior point) solved to convergence, warm-started from the previous solution and
     multipliers: the reference solution of the same NLP.
 
-Success rule.  rti: the QP was solved to optimality (DAQP's exit flag, casadi's ``success``), its linearisation
-evaluated without error (e.g. no eigenvalue computation past ``CONVEXIFY["max_iter_eig"]``) and every number of
-the new iterate and multipliers is finite.  Since the corrected MPC's only hard constraints are linear in the
-controls and every state constraint is soft, its QP is feasible by construction, so a failure is a genuine one; the
-Problem 1 of the paper variants keeps its hard constraints (as the paper writes it), so there an infeasible QP is
-a failure.  ipopt: the solver reports convergence and every number is finite.  An optional wall-clock budget
+Success rule. rti: every iteration's QP was solved to optimality (DAQP's exit flag, casadi's ``success``), its
+linearisation evaluated without error (e.g. no eigenvalue computation past ``CONVEXIFY["max_iter_eig"]``) and every
+number of the new iterate and multipliers is finite. Since the corrected MPC's only hard constraints are linear in
+the controls and every state constraint is soft, its QP is feasible by construction, so a failure is a genuine one;
+the Problem 1 of the paper variants keeps its hard constraints (as the paper writes it), so there an infeasible QP
+is a failure. ipopt: the solver reports convergence and every number is finite. An optional wall-clock budget
 (``time_budget_s``) counts a slower solve as failed, which makes runs depend on the machine.
 
 A failed solve is reported (``success`` false), never yields NaN and resets the warm start: the law then falls
