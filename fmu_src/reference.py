@@ -18,6 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .validation import finite
+
 #: a signal whose grid values spread by at most this fraction of their magnitude is constant up to rounding
 _FLAT = 1e-13
 #: values within this fraction of the extremum tie with it (the earliest tie is reported)
@@ -410,7 +412,7 @@ def check_waypoints(t, x, y, periodic: bool, name: str = "reference", label=None
                          f"({why}), got {n}")
     for column, values in zip(COLUMNS, (t, x, y)):
         for i, value in enumerate(values):
-            if _finite(value) is None:
+            if finite(value) is None:
                 raise ValueError(f"{label(i, column)}: must be a finite number, got {_shown(value)}")
     if t[0] != 0:
         raise ValueError(f"{label(0, 't')}: the first waypoint's time must be 0 (the start of the run), got {t[0]:g}")
@@ -504,17 +506,6 @@ def parse_waypoints(text: str, where: str) -> tuple[list[float], list[float], li
 _KINDS = {"figure_eight": FigureEight, "circle": Circle, "table": Table}
 
 
-def _finite(value) -> float | None:
-    """``value`` as a float if it is a finite int or float (not a bool), else None."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        return None
-    try:
-        number = float(value)
-    except OverflowError:  # an int beyond the float range
-        return None
-    return number if math.isfinite(number) else None
-
-
 def reference_from_dict(data: dict, name: str = "reference"):
     """Build a reference from ``{"kind": "figure_eight"|"circle", <parameters>}`` or ``{"kind": "table", "t": [...],
     "x": [...], "y": [...], "periodic": false}`` (``table_reference``); bad input raises ``ValueError`` naming the
@@ -536,11 +527,9 @@ def reference_from_dict(data: dict, name: str = "reference"):
     for key, value in data.items():
         if key == "kind":
             continue
-        number = _finite(value)
+        number = finite(value)
         if number is None:
-            shown = (reprlib.repr(value) if isinstance(value, float) else "an integer beyond the float range"
-                     if isinstance(value, int) and not isinstance(value, bool) else type(value).__name__)
-            raise ValueError(f"{name}.{key} must be a finite number, got {shown}")
+            raise ValueError(f"{name}.{key} must be a finite number, got {_shown(value)}")
         kwargs[key] = number
     ref = cls(**kwargs)
     if kind == "circle" and not ref.radius > 0.0:

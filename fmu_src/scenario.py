@@ -9,36 +9,22 @@ min/max, max |w_d|) are computed from the trajectory over [0, stop_time], never 
 from __future__ import annotations
 
 import math
-import re
-import reprlib
-import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
 from plant_model.perturbations import Perturbation, check_admissible, perturbation_from_dict
 
+from . import validation
 from .design_document import MPC_SOLVERS
 from .reference import parse_waypoints, reference_from_dict, table_reference
-
-MAX_HORIZON = 50
-"""Largest MPC horizon N (``mpc.horizon``; the paper uses N = 5): the MPC's cost grows faster than N, a 0.1 s
-in-process run of the corrected variant took 0.14 s at N = 5, 0.85 s at N = 30, 5.5 s at N = 50, 223 s at N = 200."""
-
-MAX_SAMPLES = 10_000_000
-"""Largest number of simulation steps ``stop_time / step_size`` (about 2.8 h of simulated time at 1 ms)."""
-
-MAX_MAGNITUDE = 1e9
-"""Largest magnitude of any real-valued field, so that products of a few fields stay far inside the float range."""
+from .validation import MAX_HORIZON, MAX_SAMPLES, DocumentError, exact, show
 
 DEFAULT_MPC_SOLVER = "rti"
 """``mpc.solver`` when the scenario does not name one."""
 
 MAX_TIME_BUDGET = 1.0
 """Largest ``mpc.time_budget``, a fraction of the application time h: a solve may take at most h."""
-
-MAX_FILE_BYTES = 1_000_000
-"""Largest scenario file read [bytes]; ``scenarios/paper.toml`` has under 2 kB."""
 
 MAX_NAME_LENGTH = 64
 """Longest scenario ``name``; the name becomes part of the default output folder ``results/<name>-<variant>``."""
@@ -48,28 +34,9 @@ MAX_BOUNDS_GRID = 2 ** 20
 if stop_time needs more points than this (never beyond step_size, by MAX_SAMPLES); extrema between grid points are
 refined anyway."""
 
-#: the name rule: letters, digits, '-', '_', '.'; '.' and '..' are refused separately
-_NAME = re.compile(r"[A-Za-z0-9._-]+")
-#: largest PiecewiseConstantRandom seed: TOML integers are signed 64-bit
-_MAX_SEED = 2 ** 63 - 1
 
-
-class ScenarioError(ValueError):
-    """An invalid scenario value; the message names the field and the rule it breaks, on one line (control
-    characters that a key or a value brought into it are shown escaped)."""
-
-    def __init__(self, message: str):
-        super().__init__("".join(c if c.isprintable() else repr(c)[1:-1] for c in str(message)))
-
-
-class _Short(reprlib.Repr):
-    """A short repr of user values for messages: deep or long containers and huge integers are abbreviated."""
-
-    def repr_int(self, x, level):
-        return super().repr_int(x, level) if abs(x) < 10 ** 20 else f"<an integer of {x.bit_length()} bits>"
-
-
-_show = _Short().repr
+class ScenarioError(DocumentError):
+    """An invalid scenario value; the message names the field and the rule it breaks, on one line."""
 
 
 _SCHEMA = {
@@ -94,21 +61,13 @@ _OPTIONAL = {"mpc.solver": DEFAULT_MPC_SOLVER, "mpc.time_budget": 0.0}
 
 
 def _number(path: str, value, integer: bool = False) -> float:
-    """``value`` as a float (an int if ``integer``): a finite number of magnitude at most ``MAX_MAGNITUDE``."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ScenarioError(f"{path}: expected a number, got {_show(value)}")
-    if isinstance(value, float) and not math.isfinite(value):
-        raise ScenarioError(f"{path}: must be finite, got {value!r}")
-    if abs(value) > MAX_MAGNITUDE:
-        raise ScenarioError(f"{path}: magnitude must be at most {MAX_MAGNITUDE:g}, got {_show(value)}")
-    if integer and int(value) != value:
-        raise ScenarioError(f"{path}: must be an integer, got {value!r}")
-    return int(value) if integer else float(value)
+    """``validation.number``, refusing with a ``ScenarioError``."""
+    return validation.number(path, value, integer, ScenarioError)
 
 
 def _interval(path: str, value) -> tuple[float, float]:
     if not isinstance(value, list) or len(value) != 2:
-        raise ScenarioError(f"{path}: expected [lower, upper], got {_show(value)}")
+        raise ScenarioError(f"{path}: expected [lower, upper], got {show(value)}")
     lo, hi = (_number(f"{path}[{i}]", v) for i, v in enumerate(value))
     if not lo < hi:
         raise ScenarioError(f"{path}: the set is empty or inverted (lower {exact(lo)} must be < upper {exact(hi)})")
@@ -119,27 +78,11 @@ def _check_keys(path: str, data: dict, schema: dict) -> None:
     where = path or "scenario"
     unknown = set(data) - set(schema)
     if unknown:
-        raise ScenarioError(f"{where}: unknown key(s) {', '.join(sorted(map(_show, unknown)))}; "
+        raise ScenarioError(f"{where}: unknown key(s) {', '.join(sorted(map(show, unknown)))}; "
                             f"allowed: {', '.join(schema)}")
     missing = [k for k in schema if k not in data and f"{path}.{k}" not in _OPTIONAL]
     if missing:
         raise ScenarioError(f"{where}: missing key(s) {', '.join(missing)}")
-
-
-def exact(x: float) -> str:
-    """``x`` at full precision in its shortest form (the float's ``repr``, without a trailing ``.0``: 40, 40.00001,
-    1e-07), for messages about a value: one rounded for display could contradict the rule the message states
-    ("40 s is not a whole number of steps ... use stop_time = 40")."""
-    text = repr(float(x))
-    return text[:-2] if text.endswith(".0") else text
-
-
-def _check_name(name) -> str:
-    """The scenario name: 1 to MAX_NAME_LENGTH letters, digits, '-', '_', '.'; not '.' or '..' (it names a folder)."""
-    if not isinstance(name, str) or len(name) > MAX_NAME_LENGTH or not _NAME.fullmatch(name) or name in (".", ".."):
-        raise ScenarioError(f"name: must be 1 to {MAX_NAME_LENGTH} letters, digits, '-', '_' or '.' (and not '.' or "
-                            f"'..'), as it becomes part of the output folder, got {_show(name)}")
-    return name
 
 
 def _check_steps(stop_time: float, step_size: float) -> None:
@@ -160,20 +103,18 @@ def _check_steps(stop_time: float, step_size: float) -> None:
 
 def _perturbation(field: str, table, d_max: float, stop_time: float) -> Perturbation:
     """The profile of ``perturbations.d1`` or ``d2``: built by ``plant_model.perturbations``, whose errors are
-    reported as ``ScenarioError`` naming ``field``; its values are numbers (a seed an integer in [0, 2**63)) and
+    reported as ``ScenarioError`` naming ``field``; its values are numbers (a seed one of ``validation.seed``) and
     it must be finite on [0, stop_time], so that the plant can evaluate it at every step."""
     if isinstance(table, dict):
         for key, value in table.items():
-            path = f"{field}.{key}" if isinstance(key, str) and key.isidentifier() else f"{field}[{_show(key)}]"
+            path = f"{field}.{key}" if isinstance(key, str) and key.isidentifier() else f"{field}[{show(key)}]"
             if not isinstance(key, str):
                 raise ScenarioError(f"{path}: keys must be strings")
             if key == "kind":
                 if not isinstance(value, str):
-                    raise ScenarioError(f"{path}: expected a string naming the kind, got {_show(value)}")
+                    raise ScenarioError(f"{path}: expected a string naming the kind, got {show(value)}")
             elif key == "seed":
-                if (isinstance(value, bool) or not isinstance(value, (int, float))
-                        or not (isinstance(value, int) or value.is_integer()) or not 0 <= value <= _MAX_SEED):
-                    raise ScenarioError(f"{path}: must be an integer in [0, 2**63), got {_show(value)}")
+                validation.seed(path, value, error=ScenarioError)
             else:
                 _number(path, value)
     try:
@@ -190,49 +131,6 @@ def _perturbation(field: str, table, d_max: float, stop_time: float) -> Perturba
         raise ScenarioError(f"{field}: must be finite at every t in [0, stop_time] but cannot be evaluated at "
                             f"t = {exact(stop_time)} s (its frequency * t or t / hold overflows)")
     return profile
-
-
-def _read_text(path: Path, what: str = "scenario file", suffix: str = ".toml", format: str = "TOML",
-               where: str = "") -> str:
-    """The UTF-8 text of a file of at most ``MAX_FILE_BYTES``; every way the file can be unusable raises
-    ``ScenarioError`` naming it (after ``where``, the field that named it, if any)."""
-    try:
-        if path.is_dir():
-            raise ScenarioError(f"{where}{path}: is a directory, not a {what} (give the path of a {suffix} file)")
-        if not path.exists():
-            raise ScenarioError(f"{where}{what} not found: {path}")
-        if not path.is_file():
-            raise ScenarioError(f"{where}{path}: is not a regular file, so it cannot be a {what}")
-        with path.open("rb") as f:
-            raw = f.read(MAX_FILE_BYTES + 1)
-    except ScenarioError:
-        raise
-    except PermissionError:
-        raise ScenarioError(f"{where}{path}: cannot be read (permission denied)") from None
-    except (OSError, ValueError) as exc:  # e.g. a name too long, or with a NUL byte
-        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
-        raise ScenarioError(f"{where}{_show(str(path))}: cannot be read as a {what} ({reason})") from None
-    if len(raw) > MAX_FILE_BYTES:
-        raise ScenarioError(f"{where}{path}: is larger than {MAX_FILE_BYTES} bytes (MAX_FILE_BYTES), too large for a "
-                            f"{what}")
-    try:
-        return raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ScenarioError(f"{where}{path}: is not UTF-8 text (byte {raw[exc.start]:#04x} at offset {exc.start}), as "
-                            f"{format} requires") from None
-
-
-def _read_toml(path: Path) -> dict:
-    """The table in a TOML file; every way the file can be unusable raises ``ScenarioError`` naming it."""
-    text = _read_text(path)
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML ({exc})") from None
-    except ValueError:  # int() refuses more than sys.get_int_max_str_digits() digits
-        raise ScenarioError(f"{path}: cannot be read as TOML (an integer has too many digits)") from None
-    except RecursionError:
-        raise ScenarioError(f"{path}: cannot be read as TOML (arrays or tables nested too deeply)") from None
 
 
 def read_waypoints(reference: dict, folder: Path) -> dict:
@@ -252,14 +150,14 @@ def read_waypoints(reference: dict, folder: Path) -> dict:
     if (relative is None or relative.is_absolute() or ".." in relative.parts
             or relative.suffix.lower() != ".csv"):
         raise ScenarioError(f"reference.file: expected the name of a .csv file relative to the scenario file's folder "
-                            f"(no absolute path, no '..'), got {_show(name)}")
+                            f"(no absolute path, no '..'), got {show(name)}")
     clash = sorted({"t", "x", "y"} & set(reference))
     if clash:
         raise ScenarioError(f"reference: give the waypoints either in reference.file or inline as t, x, y, not both "
                             f"(found {', '.join(clash)})")
     path = folder / relative
     where = f"reference.file: {path}"
-    text = _read_text(path, "waypoint file", ".csv", "CSV", "reference.file: ")
+    text = validation.read_text(path, "waypoint file", ScenarioError, ".csv", "CSV", "reference.file: ")
     try:
         t, x, y, lines = parse_waypoints(text, where)
     except ValueError as exc:
@@ -318,11 +216,11 @@ class Scenario:
         for section, spec in _SCHEMA.items():
             if isinstance(spec, dict):
                 if not isinstance(data[section], dict):
-                    raise ScenarioError(f"{section}: expected a table, got {_show(data[section])}")
+                    raise ScenarioError(f"{section}: expected a table, got {show(data[section])}")
                 _check_keys(section, data[section], spec)
-        name = _check_name(data["name"])
+        name = validation.name(data["name"], MAX_NAME_LENGTH, "results/<name>-<variant>", ScenarioError)
         if not isinstance(data["description"], str):
-            raise ScenarioError(f"description: expected a string, got {_show(data['description'])}")
+            raise ScenarioError(f"description: expected a string, got {show(data['description'])}")
 
         stop_time = _number("stop_time", data["stop_time"])
         step_size = _number("step_size", data["step_size"])
@@ -342,9 +240,7 @@ class Scenario:
                 raise ScenarioError(f"{path}: must contain 0 strictly inside (the paper's sets are [-max, max])")
 
         pert = data["perturbations"]
-        d_max = _number("perturbations.d_max", pert["d_max"])
-        if not 0.0 < d_max < 1.0:
-            raise ScenarioError(f"perturbations.d_max: must satisfy 0 < d_max < 1, got {exact(d_max)}")
+        d_max = validation.d_max("perturbations.d_max", pert["d_max"], ScenarioError)
         profiles = [_perturbation(f"perturbations.{key}", pert[key], d_max, stop_time) for key in ("d1", "d2")]
 
         try:
@@ -364,7 +260,7 @@ class Scenario:
 
         ini = data["initial"]
         if not isinstance(ini["pose"], list) or len(ini["pose"]) != 3:
-            raise ScenarioError(f"initial.pose: expected [x0, y0, theta0], got {_show(ini['pose'])}")
+            raise ScenarioError(f"initial.pose: expected [x0, y0, theta0], got {show(ini['pose'])}")
         pose0 = tuple(_number(f"initial.pose[{i}]", p) for i, p in enumerate(ini["pose"]))
         if not (x_set[0] <= pose0[0] <= x_set[1] and y_set[0] <= pose0[1] <= y_set[1]):
             raise ScenarioError(f"initial.pose: (x0, y0) = ({exact(pose0[0])}, {exact(pose0[1])}) lies outside the "
@@ -409,7 +305,7 @@ class Scenario:
 
         solver = mpc.get("solver", _OPTIONAL["mpc.solver"])
         if not isinstance(solver, str) or solver not in MPC_SOLVERS:
-            raise ScenarioError(f"mpc.solver: must be one of {', '.join(map(repr, MPC_SOLVERS))}, got {_show(solver)}")
+            raise ScenarioError(f"mpc.solver: must be one of {', '.join(map(repr, MPC_SOLVERS))}, got {show(solver)}")
         time_budget = _number("mpc.time_budget", mpc.get("time_budget", _OPTIONAL["mpc.time_budget"]))
         if not 0.0 <= time_budget <= MAX_TIME_BUDGET:
             raise ScenarioError(f"mpc.time_budget: a fraction of h in [0, {MAX_TIME_BUDGET:g}] (0 = no budget), got "
@@ -452,9 +348,9 @@ class Scenario:
 
     @classmethod
     def from_toml(cls, path: str | Path) -> "Scenario":
-        """Load and validate a TOML scenario file (UTF-8, at most ``MAX_FILE_BYTES``)."""
+        """Load and validate a TOML scenario file (``validation.read_toml``: UTF-8, at most ``MAX_FILE_BYTES``)."""
         path = Path(path)
-        data = _read_toml(path)
+        data = validation.read_toml(path, "scenario file", ScenarioError)
         if isinstance(data.get("reference"), dict):
             data["reference"] = read_waypoints(data["reference"], path.parent)
         return cls.from_dict(data)
@@ -462,11 +358,9 @@ class Scenario:
     @classmethod
     def preset(cls, name: str = "paper") -> "Scenario":
         """A scenario shipped with the package (``fmu_src/scenarios/<name>.toml``)."""
-        available = preset_names()
-        if name not in available:
-            raise ScenarioError(f"unknown scenario preset {_show(name)}; available: {', '.join(available)}")
+        validation.preset(name, preset_names(), "scenario", ScenarioError)
         folder = resources.files(__package__).joinpath("scenarios")
-        data = tomllib.loads(folder.joinpath(f"{name}.toml").read_text())
+        data = validation.parse_toml(folder.joinpath(f"{name}.toml").read_text(), f"preset {name}", ScenarioError)
         if isinstance(data.get("reference"), dict):
             with resources.as_file(folder) as path:
                 data["reference"] = read_waypoints(data["reference"], Path(path))
@@ -474,17 +368,9 @@ class Scenario:
 
     @classmethod
     def load(cls, name_or_path: str | Path) -> "Scenario":
-        """A path to a TOML file if ``name_or_path`` ends in .toml, contains a '/' or exists (a directory is an
-        error naming it), else a preset name; an empty one is an error (not the working directory)."""
-        text = str(name_or_path)
-        if not text:  # Path('') is the working directory
-            raise ScenarioError(f"the scenario is empty (''); give a preset ({', '.join(preset_names())}) or a "
-                                "scenario TOML file")
-        try:
-            is_path = text.endswith(".toml") or "/" in text or Path(text).exists()
-        except (OSError, ValueError):  # not even a valid file name: let from_toml report it
-            is_path = True
-        return cls.from_toml(text) if is_path else cls.preset(text)
+        """A scenario file or a preset, as ``validation.preset_or_path`` tells them apart."""
+        found = validation.preset_or_path(name_or_path, preset_names(), "scenario", error=ScenarioError)
+        return cls.from_toml(found) if isinstance(found, Path) else cls.preset(found)
 
     def replace(self, **changes) -> "Scenario":
         """A new validated scenario with some TOML-level fields changed, e.g. ``replace(initial={"pose": [...]})``."""

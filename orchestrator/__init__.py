@@ -6,6 +6,8 @@ line does before it parses its arguments) costs neither cvxpy, casadi, scipy, ma
 
 #: the co-simulation master algorithms (``orchestrator.cosim``)
 MASTERS = ("gauss-seidel", "jacobi")
+#: the engines of a run: the plain Python loop (``orchestrator.inprocess``) or the FMUs in fmpy (``orchestrator.cosim``)
+ENGINES = ("in-process", "fmpy")
 #: the kinds of FMUs a co-simulation runs: pythonfmu FMUs (``fmu_src.fmi``) or native C ones (``fmu_src.native``)
 FMU_KINDS = ("python", "native")
 

@@ -1,7 +1,8 @@
 """Python API over the closed-loop runs; the command line is a thin layer over ``run``.
 
 Errors: ``USER_ERRORS`` are the exceptions that mean the user's input is at fault (an argument, the scenario, a
-scenario the variant cannot be designed for, a refused output path); anything else is a failure (FMU, solver,
+campaign: every ``fmu_src.validation.DocumentError``; a scenario the variant cannot be designed for, a refused output
+path); anything else is a failure (FMU, solver,
 numpy, law, a design whose check failed: ``VerificationError``).  ``fmu_src.outputs.Interrupted`` (a
 ``BaseException``) means the work stopped at the request of a ``fmu_src.outputs.Stop`` passed in.
 """
@@ -17,22 +18,24 @@ import numpy as np
 from fmu_src.design import DEFAULT_VARIANT, Design, DesignError, design as make_design
 from fmu_src.outputs import OutputError, Staged, Stop
 from fmu_src.scenario import Scenario, ScenarioError
+from fmu_src.validation import DocumentError
 
-from . import FMU_KINDS, MASTERS, inprocess, plots
+from . import ENGINES, FMU_KINDS, MASTERS, inprocess, plots
 from .results import write_csv, write_violations
 from .summary import run_label, summarise
 
-ENGINES = ("fmpy", "in-process")
 #: the default results folder: a run of scenario S with variant V goes to ``results/S-V``
 RESULTS = Path("results")
 
 
-class UsageError(ValueError):
+class UsageError(DocumentError):
     """A bad argument (the user's input); the message names it and the rule."""
 
 
-#: the exceptions that mean the user's input is at fault (exit status 2 on the command line)
-USER_ERRORS = (UsageError, ScenarioError, DesignError, OutputError)
+#: the exceptions that mean the user's input is at fault (exit status 2 on the command line): a document's rule
+#: (``fmu_src.validation.DocumentError``: an argument, a scenario, a campaign), a scenario the variant cannot be
+#: designed for, a refused output path
+USER_ERRORS = (DocumentError, DesignError, OutputError)
 
 
 def default_out(scenario: Scenario, variant: str) -> Path:

@@ -24,26 +24,26 @@ from __future__ import annotations
 
 import math
 import re
-import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
+from fmu_src import validation
 from fmu_src.design_document import VARIANTS
 from fmu_src.reference import reference_from_dict
-from fmu_src.scenario import MAX_FILE_BYTES, Scenario, ScenarioError, exact, read_waypoints
+from fmu_src.scenario import Scenario, ScenarioError, read_waypoints
+from fmu_src.scenario import preset_names as scenario_presets
+from fmu_src.validation import MAX_SAMPLING_SEED, MAX_SEED, DocumentError, exact, show
 
+from . import ENGINES
 from .summary import SETTLING_THRESHOLDS
 
-ENGINES = ("in-process", "fmpy")
 #: most cases in one campaign (the default has 1,000)
 MAX_CASES = 1_000_000
 #: longest campaign name: it becomes part of ``results/campaign-<name>`` and of the reproducers' scenario names
 MAX_NAME_LENGTH = 40
-_NAME = re.compile(r"[A-Za-z0-9._-]+")
-_MAX_SEED = 2 ** 63 - 1
 PERTURBATION_KINDS = {
     "constant": ("value",),
     "sinusoid": ("offset", "amplitude", "frequency", "phase"),
@@ -60,21 +60,13 @@ _TOP = {"name", "description", "scenario", "variants", "engine", "cases", "seed"
         "criteria", "initial", "perturbations", "reference"}
 
 
-class CampaignError(ValueError):
+class CampaignError(DocumentError):
     """An invalid campaign file or value; one line naming the field (or the file) and the rule."""
-
-    def __init__(self, message: str):
-        super().__init__("".join(c if c.isprintable() else repr(c)[1:-1] for c in str(message)))
 
 
 def _number(path: str, value, integer: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise CampaignError(f"{path}: expected a number, got {value!r:.60}")
-    if not math.isfinite(value) or abs(value) > 1e9:
-        raise CampaignError(f"{path}: must be a finite number of magnitude at most 1e9, got {value!r:.60}")
-    if integer and int(value) != value:
-        raise CampaignError(f"{path}: must be an integer, got {value!r}")
-    return int(value) if integer else float(value)
+    """``validation.number``, refusing with a ``CampaignError``."""
+    return validation.number(path, value, integer, CampaignError)
 
 
 @dataclass(frozen=True)
@@ -112,7 +104,7 @@ class Range:
 
 def _table(path: str, value, allowed) -> dict:
     if not isinstance(value, dict):
-        raise CampaignError(f"{path}: expected a table, got {value!r:.60}")
+        raise CampaignError(f"{path}: expected a table, got {show(value)}")
     unknown = [k for k in value if k not in allowed]
     if unknown:
         raise CampaignError(f"{path}: unknown key(s) {', '.join(map(repr, unknown))}; allowed: {', '.join(allowed)}")
@@ -152,28 +144,23 @@ class Campaign:
         missing = [k for k in ("name", "scenario", "cases", "seed") if k not in data]
         if missing:
             raise CampaignError(f"campaign: missing key(s) {', '.join(missing)}")
-        name = data["name"]
-        if not isinstance(name, str) or len(name) > MAX_NAME_LENGTH or not _NAME.fullmatch(name) or name in (".", ".."):
-            raise CampaignError(f"name: must be 1 to {MAX_NAME_LENGTH} letters, digits, '-', '_' or '.' (not '.' or "
-                                f"'..'), as it names the output folder results/campaign-<name>, got {name!r:.60}")
+        name = validation.name(data["name"], MAX_NAME_LENGTH, "results/campaign-<name>", CampaignError)
         description = data.get("description", "")
         if not isinstance(description, str):
-            raise CampaignError(f"description: expected a string, got {description!r:.60}")
+            raise CampaignError(f"description: expected a string, got {show(description)}")
         base = _base_scenario(data["scenario"], folder)
         variants = data.get("variants", ["corrected"])
         if (not isinstance(variants, list) or not variants or any(v not in VARIANTS for v in variants)
                 or len(set(variants)) != len(variants)):
             raise CampaignError(f"variants: expected a list of distinct variants among {', '.join(VARIANTS)}, "
-                                f"got {variants!r:.80}")
+                                f"got {show(variants)}")
         engine = data.get("engine", "in-process")
         if engine not in ENGINES:
-            raise CampaignError(f"engine: must be one of {', '.join(ENGINES)}, got {engine!r:.60}")
+            raise CampaignError(f"engine: must be one of {', '.join(ENGINES)}, got {show(engine)}")
         cases = _number("cases", data["cases"], integer=True)
         if not 1 <= cases <= MAX_CASES:
             raise CampaignError(f"cases: must lie in [1, {MAX_CASES}], got {cases}")
-        seed = data["seed"]
-        if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= _MAX_SEED:
-            raise CampaignError(f"seed: must be an integer in [0, 2**63), got {seed!r:.60}")
+        seed = validation.seed("seed", data["seed"], MAX_SAMPLING_SEED, CampaignError)
         stop_time = _number("stop_time", data.get("stop_time", base.stop_time))
         try:
             base = base.replace(stop_time=stop_time)
@@ -264,7 +251,7 @@ class Campaign:
                     "phase": p["phase"].draw(rng)}
         low, high = sorted((p["range"].draw(rng), p["range"].draw(rng)))
         return {"kind": kind, "low": low, "high": high, "hold": p["hold"].draw(rng),
-                "seed": int(rng.integers(0, 2 ** 31))}  # an FMI Integer parameter of the plant FMU: 32 bits
+                "seed": int(rng.integers(0, MAX_SEED + 1))}
 
     def _reference(self, rng: np.random.Generator) -> tuple[dict, dict]:
         """A reference table and the draws that made it (the table's scales: its waypoints are no columns)."""
@@ -314,8 +301,6 @@ def case_name(campaign: str, index: int) -> str:
 
 def _reference_heading(table: dict) -> float:
     """theta_d(0) of the reference ``table`` (eq. (3): the heading of p'(0))."""
-    from fmu_src.reference import reference_from_dict
-
     try:
         return reference_from_dict(table).sample(0.0).theta
     except ValueError as exc:
@@ -323,16 +308,15 @@ def _reference_heading(table: dict) -> float:
 
 
 def _base_scenario(value, folder: Path | None) -> Scenario:
-    """The base scenario: a table, a scenario file (relative to ``folder``) or a preset name."""
+    """The base scenario: a table, or a scenario file (relative to ``folder``) or a preset name as
+    ``validation.preset_or_path`` tells them apart."""
     try:
         if isinstance(value, dict):
             return Scenario.from_dict(value)
         if not isinstance(value, str) or not value:
-            raise CampaignError(f"scenario: expected a preset name, a scenario file or a table, got {value!r:.60}")
-        if value.endswith(".toml") or "/" in value:
-            path = Path(value)
-            return Scenario.from_toml(folder / path if folder is not None and not path.is_absolute() else path)
-        return Scenario.load(value)
+            raise CampaignError(f"scenario: expected a preset name, a scenario file or a table, got {show(value)}")
+        found = validation.preset_or_path(value, scenario_presets(), "scenario", folder, ScenarioError)
+        return Scenario.from_toml(found) if isinstance(found, Path) else Scenario.preset(found)
     except ScenarioError as exc:
         raise CampaignError(f"scenario: {exc}") from None
 
@@ -341,7 +325,7 @@ def _criteria(table) -> tuple[tuple[float, float], ...]:
     _table("criteria", table, ("settling",))
     rows = table.get("settling", [])
     if not isinstance(rows, list):
-        raise CampaignError(f"criteria.settling: expected a list of {{ threshold = ..., by = ... }}, got {rows!r:.60}")
+        raise CampaignError(f"criteria.settling: expected a list of {{ threshold = ..., by = ... }}, got {show(rows)}")
     out = []
     for i, row in enumerate(rows):
         path = f"criteria.settling[{i}]"
@@ -420,7 +404,7 @@ def _table_kind(raw: dict, base: Scenario, folder: Path | None) -> dict:
     path = "reference.table"
     periodic = raw.get("periodic", False)
     if not isinstance(periodic, bool):
-        raise CampaignError(f"{path}.periodic: expected true or false, got {periodic!r:.60}")
+        raise CampaignError(f"{path}.periodic: expected true or false, got {show(periodic)}")
     spec = {"kind": "table", "periodic": periodic, **{k: raw[k] for k in ("file", "t", "x", "y") if k in raw}}
     if "file" in spec and folder is None:
         raise CampaignError(f"{path}.file: a shipped campaign has no folder to read it from; give t, x, y inline")
@@ -475,7 +459,7 @@ def _reference(table, base: Scenario, folder: Path | None = None) -> dict:
         else:
             direction = raw.pop("direction", "both")
             if direction not in DIRECTIONS:
-                raise CampaignError(f"{path}.direction: must be one of {', '.join(DIRECTIONS)}, got {direction!r:.60}")
+                raise CampaignError(f"{path}.direction: must be one of {', '.join(DIRECTIONS)}, got {show(direction)}")
             raw.setdefault("phase", 0.0)
             t = _ranges(path, raw, keys, required=("radius", "speed"))
             for k in ("radius", "speed"):
@@ -493,34 +477,6 @@ def _reference(table, base: Scenario, folder: Path | None = None) -> dict:
 
 
 # ----------------------------------------------------------------------------------------------- files
-def _read(path: Path) -> dict:
-    try:
-        if path.is_dir():
-            raise CampaignError(f"{path}: is a directory, not a campaign file")
-        if not path.exists():
-            raise CampaignError(f"campaign file not found: {path}")
-        if not path.is_file():  # never opened: reading a FIFO would wait for a writer
-            raise CampaignError(f"{path}: is not a regular file (a FIFO, socket or device), so it cannot be a "
-                                "campaign file")
-        with path.open("rb") as f:
-            raw = f.read(MAX_FILE_BYTES + 1)
-    except CampaignError:
-        raise
-    except (OSError, ValueError) as exc:
-        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
-        raise CampaignError(f"{str(path)!r:.80}: cannot be read as a campaign file ({reason})") from None
-    if len(raw) > MAX_FILE_BYTES:
-        raise CampaignError(f"{path}: is larger than {MAX_FILE_BYTES} bytes, too large for a campaign file")
-    try:
-        return tomllib.loads(raw.decode("utf-8"))
-    except UnicodeDecodeError as exc:
-        raise CampaignError(f"{path}: is not UTF-8 text (offset {exc.start}), as TOML requires") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise CampaignError(f"{path}: not valid TOML ({exc})") from None
-    except (ValueError, RecursionError):
-        raise CampaignError(f"{path}: cannot be read as TOML (an integer too long or tables nested too deeply)") from None
-
-
 def preset_names() -> list[str]:
     """The campaigns shipped in ``orchestrator/campaigns`` (``default``)."""
     folder = resources.files(__package__).joinpath("campaigns")
@@ -528,23 +484,24 @@ def preset_names() -> list[str]:
 
 
 def load(name_or_path: str | Path) -> Campaign:
-    """A campaign shipped with the package (``default``) or a campaign TOML file (a path ending in .toml, holding
-    a '/' or existing); a scenario file it names is read relative to the campaign file's folder."""
-    text = str(name_or_path)
-    if not text:  # Path('') is the working directory
-        raise CampaignError(f"the campaign is empty (''); give a campaign TOML file or one of "
-                            f"{', '.join(preset_names())}")
-    if not (text.endswith(".toml") or "/" in text or Path(text).exists()):
-        if text not in preset_names():
-            raise CampaignError(f"unknown campaign {text!r:.60}; give a campaign TOML file or one of "
-                                f"{', '.join(preset_names())}")
-        data = tomllib.loads(resources.files(__package__).joinpath(f"campaigns/{text}.toml").read_text())
-        return Campaign.from_dict(data)
-    path = Path(text)
-    return Campaign.from_dict(_read(path), path.parent)
+    """A campaign shipped with the package (``default``) or a campaign TOML file, as
+    ``validation.preset_or_path`` tells them apart; a scenario file it names is read relative to the campaign
+    file's folder."""
+    found = validation.preset_or_path(name_or_path, preset_names(), "campaign", error=CampaignError)
+    if isinstance(found, Path):
+        return Campaign.from_dict(read(found), found.parent)
+    text = resources.files(__package__).joinpath(f"campaigns/{found}.toml").read_text()
+    return Campaign.from_dict(validation.parse_toml(text, f"campaign preset {found}", CampaignError))
+
+
+def read(path: Path) -> dict:
+    """The table of the campaign file ``path`` (``validation.read_toml``), not yet validated."""
+    return validation.read_toml(path, "campaign file", CampaignError)
 
 
 # ----------------------------------------------------------------------------------------------- TOML writer
+# The one TOML writer of the project: the campaign folder's campaign.toml, the reproducers' scenario files, and the
+# tests' scenario and campaign files.
 _BARE = re.compile(r"[A-Za-z0-9_-]+")
 
 
@@ -569,21 +526,19 @@ def _string(s: str) -> str:
     return '"' + "".join(out) + '"'
 
 
-def _value(v) -> str:
+def toml_value(v) -> str:
+    """The TOML text of one value: a boolean, string, integer, float (``nan``, ``inf`` and ``-inf`` as TOML 1.0 spells
+    them), array or inline table."""
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, str):
         return _string(v)
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if not math.isfinite(v):
-            raise ValueError(f"TOML value must be finite, got {v!r}")
+    if isinstance(v, (int, float)):
         return repr(v)
     if isinstance(v, list):
-        return "[" + ", ".join(_value(x) for x in v) + "]"
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
     if isinstance(v, dict):
-        return "{ " + ", ".join(f"{_key(k)} = {_value(x)}" for k, x in v.items()) + " }"
+        return "{ " + ", ".join(f"{_key(k)} = {toml_value(x)}" for k, x in v.items()) + " }"
     raise TypeError(f"no TOML form for {type(v).__name__}")
 
 
@@ -596,7 +551,7 @@ def toml_text(data: dict, header: str = "") -> str:
         plain = {k: v for k, v in t.items() if not _is_section(prefix, k, v)}
         if prefix and (plain or len(plain) == len(t)):  # a table of tables only needs no header of its own
             lines.append(f"\n[{prefix}]")
-        lines.extend(f"{_key(k)} = {_value(v)}" for k, v in plain.items())
+        lines.extend(f"{_key(k)} = {toml_value(v)}" for k, v in plain.items())
         for k, v in t.items():
             if k not in plain:
                 table(f"{prefix}.{_key(k)}" if prefix else _key(k), v)

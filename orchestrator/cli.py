@@ -49,7 +49,7 @@ from pathlib import Path
 
 from fmu_src.outputs import MARKER, Interrupted, OutputError, Staged, Stop, WriteError, check_apart, owns_folder
 
-from . import FMU_KINDS, MASTERS
+from . import ENGINES, FMU_KINDS, MASTERS
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_VIOLATION = 0, 1, 2, 3
 #: ``check``: the checks ran (their results printed) but the JUnit file could not be written (a full disk); above
@@ -252,7 +252,7 @@ def _parser() -> argparse.ArgumentParser:
                    help=f"a campaign TOML file, or a shipped campaign ({', '.join(campaign_presets())})")
     p.add_argument("--variant", choices=VARIANTS, help="run every case with this variant (default: the campaign's "
                                                        "variants)")
-    p.add_argument("--engine", choices=("in-process", "fmpy"), help="engine of every case (default: the campaign's)")
+    p.add_argument("--engine", choices=ENGINES, help="engine of every case (default: the campaign's)")
     p.add_argument("--cases", type=int, help="number of cases (default: the campaign's)")
     p.add_argument("--seed", type=int, help="the campaign's random seed (default: the campaign file's)")
     p.add_argument("--stop-time", type=float, help="stop time of every case [s] (default: the campaign's)")

@@ -196,26 +196,6 @@ def tamper_state(blob: bytes, change) -> bytes:
     return frame_state(json.dumps(payload).encode())
 
 
-def scenario_toml(data: dict) -> str:
-    """A minimal TOML writer for the scenario layout (tables one level deep, inline tables below)."""
-    def val(v):
-        if isinstance(v, str):
-            return json.dumps(v)
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, (int, float)):
-            return repr(v)
-        if isinstance(v, list):
-            return "[" + ", ".join(val(x) for x in v) + "]"
-        return "{ " + ", ".join(f"{k} = {val(x)}" for k, x in v.items()) + " }"
-
-    lines = [f"{k} = {val(v)}" for k, v in data.items() if not isinstance(v, dict)]
-    for section, table in data.items():
-        if isinstance(table, dict):
-            lines += [f"\n[{section}]"] + [f"{k} = {val(v)}" for k, v in table.items()]
-    return "\n".join(lines) + "\n"
-
-
 def check_whole_steps_message(line: str, stop_time: str, step: str = "0.001") -> None:
     """A refused stop time that is not a whole number of steps (issue 17): the message gives the value as typed (at
     full precision, not rounded to the nearest value that works), the number of steps it makes, and suggestions

@@ -128,9 +128,7 @@ def test_a_campaign_file_names_its_scenario_relative_to_itself(tmp_path):
     (tmp_path / "sub").mkdir()
     data = Scenario.preset("paper").to_dict()
     data["name"] = "mine"
-    from conftest import scenario_toml
-
-    (tmp_path / "sub" / "mine.toml").write_text(scenario_toml(data))
+    (tmp_path / "sub" / "mine.toml").write_text(C.toml_text(data))
     (tmp_path / "sub" / "c.toml").write_text(SMALL.replace('scenario = "paper"', 'scenario = "mine.toml"'))
     assert C.load(tmp_path / "sub" / "c.toml").base.name == "mine"
 
@@ -145,7 +143,7 @@ def test_a_campaign_file_names_its_scenario_relative_to_itself(tmp_path):
     (lambda d: d.update(variants=[]), r"^variants: "),
     (lambda d: d.update(engine="native"), r"^engine: must be one of in-process, fmpy"),
     (lambda d: d.update(stop_time=5.0005), r"^stop_time: stop_time: 5.0005 s is not a whole number of steps"),
-    (lambda d: d.update(stop_time=float("nan")), r"^stop_time: must be a finite number"),
+    (lambda d: d.update(stop_time=float("nan")), r"^stop_time: must be finite, got nan$"),
     (lambda d: d.update(case_timeout=0), r"^case_timeout: must be > 0"),
     (lambda d: d.update(scenario="no-such-preset"), r"^scenario: unknown scenario preset"),
     (lambda d: d.update(extra=1), r"^campaign: unknown key\(s\) 'extra'"),
@@ -205,7 +203,7 @@ def test_the_cli_refuses_a_bad_campaign_file_with_exit_2(tmp_path, capsys, conte
     (["default", "--workers", "0", "--out", "o"], r"bad campaign: --workers: must lie in \[1, 256\]"),
     (["default", "--workers", "2", "--scheduler", "tcp://h:1"], r"--workers and --scheduler exclude each other"),
     (["default", "--scheduler", "http://h:1"], r"bad campaign: --scheduler: expected an address"),
-    (["nope"], r"bad campaign: unknown campaign 'nope'; give a campaign TOML file or one of default"),
+    (["nope"], r"bad campaign: unknown campaign preset 'nope'; available: default \(or give a campaign TOML file\)$"),
     (["missing.toml"], r"bad campaign: campaign file not found: missing.toml"),
 ])
 def test_the_cli_refuses_bad_options_with_exit_2(tmp_path, monkeypatch, capsys, args, message):
@@ -247,7 +245,7 @@ def test_an_empty_campaign_is_a_clear_error(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     assert main(["sweep", "", "--quiet"]) == EXIT_USAGE
     assert capsys.readouterr().err == ("unicycle-cosim: error: bad campaign: the campaign is empty (''); give a "
-                                       "campaign TOML file or one of default\n")
+                                       "preset (default) or a campaign TOML file\n")
     assert list(tmp_path.iterdir()) == []
 
 

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import check_whole_steps_message, scenario_toml
+from conftest import check_whole_steps_message
 
 from fmu_src import lmi
 from fmu_src.fmi import package
@@ -20,6 +20,7 @@ from fmu_src.law import LawInputError
 from fmu_src.outputs import MARKER
 from fmu_src.scenario import Scenario
 from orchestrator import api
+from orchestrator.campaign import toml_text
 from orchestrator.cli import EXIT_FAILURE, EXIT_OK, EXIT_USAGE, EXIT_VIOLATION, main
 from orchestrator.results import COLUMNS, read_csv
 
@@ -37,7 +38,7 @@ def _scenario_file(tmp_path: Path, name: str, **changes) -> Path:
         else:
             data[key] = value
     path = tmp_path / f"{name}.toml"
-    path.write_text(scenario_toml(data))
+    path.write_text(toml_text(data))
     return path
 
 

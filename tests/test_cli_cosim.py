@@ -21,6 +21,7 @@ from fmu_src.outputs import MARKER, marker_text
 from fmu_src.scenario import Scenario
 from fmu_src.systems.write import FILES as SYSTEM_FILES
 from orchestrator import cli
+from orchestrator.campaign import toml_text
 
 EXE = Path(sys.executable).parent / "unicycle-cosim"
 NAMES = ("UnicycleReference.fmu", "UnicycleController.fmu", "UnicyclePlant.fmu")
@@ -30,21 +31,6 @@ TIGHT = {"name": "tight", "workspace": {"x": [-1.05, 1.05], "y": [-1.05, 1.05]},
 
 
 # ----------------------------------------------------------------------------------------------- helpers
-def _toml_value(v) -> str:
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
-    return json.dumps(v)  # strings, numbers, booleans and lists of numbers are valid TOML as JSON
-
-
-def to_toml(data: dict) -> str:
-    """A scenario dict (``Scenario.to_dict`` layout) as TOML text."""
-    top = [f"{k} = {_toml_value(v)}" for k, v in data.items() if not isinstance(v, dict)]
-    tables = [f"[{k}]\n" + "\n".join(f"{kk} = {_toml_value(vv)}" for kk, vv in v.items())
-              for k, v in data.items() if isinstance(v, dict) and k != "reference"]
-    ref = "[reference]\n" + "\n".join(f"{k} = {_toml_value(v)}" for k, v in data["reference"].items())
-    return "\n".join(top) + "\n\n" + "\n\n".join(tables + [ref]) + "\n"
-
-
 def main(capsys, *argv):
     """Run the CLI in-process; return (exit status, stdout, stderr)."""
     try:
@@ -99,7 +85,7 @@ def built(product_fmu_dir) -> Path:
 def tight(tmp_path_factory, paper) -> Path:
     """The tight scenario as a TOML file (its FMUs are built on first use by ``run``)."""
     path = tmp_path_factory.mktemp("scenario") / "tight.toml"
-    path.write_text(to_toml(paper.replace(**TIGHT).to_dict()))
+    path.write_text(toml_text(paper.replace(**TIGHT).to_dict()))
     return path
 
 
@@ -192,7 +178,7 @@ def test_tight_scenario_is_violated_in_process_too(capsys, tight, tmp_path):
 
 # ----------------------------------------------------------------------------------------------- bad input
 def _bad_scenarios(paper):
-    good = to_toml(paper.to_dict())
+    good = toml_text(paper.to_dict())
     assert 'd_max = 0.6' in good
     return {
         "bad-toml": (good.replace("[ismc]", "[ismc"), "not valid TOML"),

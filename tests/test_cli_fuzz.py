@@ -65,7 +65,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from conftest import FUZZ_SCALE, scenario_toml
+from conftest import FUZZ_SCALE
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
@@ -73,6 +73,7 @@ from fmu_src.fmi import package
 from fmu_src.outputs import MARKER, TOOL, marker_text
 from fmu_src.scenario import Scenario
 from orchestrator import cli
+from orchestrator.campaign import toml_text
 
 EXE = Path(sys.executable).parent / "unicycle-cosim"
 FUZZ = dict(derandomize=True, database=None, deadline=None)
@@ -88,7 +89,7 @@ def _scenario(**changes) -> str:
             data[key].update(value)
         else:
             data[key] = value
-    return scenario_toml(data)
+    return toml_text(data)
 
 
 GOOD_NAME = "fuzz-good"

@@ -39,6 +39,7 @@ from fmu_src.law import DIAGNOSTIC_NAMES
 from fmu_src.scenario import Scenario
 from orchestrator import inprocess
 from orchestrator.api import run
+from orchestrator.campaign import toml_text
 from orchestrator.cosim import FMUError, Slave, packaging, simulate
 from orchestrator.results import COMMANDS, POSE, REFERENCE, read_csv
 from orchestrator.summary import summarise
@@ -393,12 +394,10 @@ def test_an_unknown_variant_is_an_error_naming_it(native_dir, tmp_path):
 
 # ------------------------------------------------------------------ the command line and the API
 def test_cli_run_kind_native_uses_the_native_fmus(native_dir, rti_scenario, tmp_path):
-    from conftest import scenario_toml
-
     from orchestrator.cli import main
 
     toml = tmp_path / "paper-rti.toml"
-    toml.write_text(scenario_toml(rti_scenario.to_dict()))
+    toml.write_text(toml_text(rti_scenario.to_dict()))
     fmu_dir = shutil.copytree(native_dir, tmp_path / "fmus")
     assert packaging("native").is_current(Scenario.load(toml), VARIANT, fmu_dir)  # so the run builds nothing
     out = tmp_path / "res"

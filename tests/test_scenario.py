@@ -5,7 +5,6 @@ file errors, and a property-based fuzz of ``from_dict``/``from_toml`` (every inp
 from __future__ import annotations
 
 import copy
-import json
 import math
 import os
 import re
@@ -19,8 +18,9 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from conftest import FUZZ_SCALE
 
-from fmu_src.scenario import (MAX_FILE_BYTES, MAX_HORIZON, MAX_MAGNITUDE, MAX_NAME_LENGTH, MAX_SAMPLES, Scenario,
-                              ScenarioError, bounds_grid_step, preset_names)
+from fmu_src.scenario import MAX_NAME_LENGTH, Scenario, ScenarioError, bounds_grid_step, preset_names
+from fmu_src.validation import MAX_FILE_BYTES, MAX_HORIZON, MAX_MAGNITUDE, MAX_SAMPLES, MAX_SEED
+from orchestrator.campaign import toml_text, toml_value
 
 
 @pytest.fixture(scope="module")
@@ -40,32 +40,6 @@ def _set(data: dict, path: tuple, value) -> dict:
         node = node[key]
     node[path[-1]] = value
     return data
-
-
-def _toml_value(value) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, str):
-        return json.dumps(value)
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        return repr(value)
-    if isinstance(value, list):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    if isinstance(value, dict):
-        return "{ " + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + " }"
-    raise TypeError(value)
-
-
-def to_toml(data: dict) -> str:
-    """A minimal TOML writer for the scenario layout (top-level scalars, then one table per section)."""
-    lines = [f"{k} = {_toml_value(v)}" for k, v in data.items() if not isinstance(v, dict)]
-    for section, table in data.items():
-        if isinstance(table, dict):
-            lines.append(f"\n[{section}]")
-            lines += [f"{k} = {_toml_value(v)}" for k, v in table.items()]
-    return "\n".join(lines) + "\n"
 
 
 # ----------------------------------------------------------------------------------------------- the preset
@@ -135,7 +109,7 @@ def test_dict_round_trip(paper):
 
 def test_toml_round_trip(paper, tmp_path):
     path = tmp_path / "paper_copy.toml"
-    path.write_text(to_toml(paper.to_dict()))
+    path.write_text(toml_text(paper.to_dict()))
     again = Scenario.from_toml(path)
     assert again == paper
     assert again.to_dict() == paper.to_dict()
@@ -152,7 +126,7 @@ def test_toml_round_trip_of_a_modified_scenario(paper, tmp_path):
     assert sc.pose0 == (-0.5, 0.25, 0.3)
     assert sc.interval_half_width == paper.interval_half_width  # replace merges sections
     path = tmp_path / "modified.toml"
-    path.write_text(to_toml(sc.to_dict()))
+    path.write_text(toml_text(sc.to_dict()))
     assert Scenario.from_toml(path) == sc
 
 
@@ -268,6 +242,13 @@ INVALID = {
     "d1_seed_negative": (("perturbations", "d1"),
                          {"kind": "piecewise_random", "low": 0.0, "high": 0.1, "hold": 1.0, "seed": -1},
                          "perturbations.d1.seed"),
+    # issue 18: a seed the plant FMU's Integer parameter cannot carry is refused on load, before any work
+    "d1_seed_beyond_the_fmi_integer": (("perturbations", "d1"),
+                                       {"kind": "piecewise_random", "low": 0.0, "high": 0.1, "hold": 1.0,
+                                        "seed": MAX_SEED + 1}, "perturbations.d1.seed"),
+    "d2_seed_2_to_the_40": (("perturbations", "d2"),
+                            {"kind": "piecewise_random", "low": 0.0, "high": 0.1, "hold": 1.0, "seed": 2 ** 40},
+                            "perturbations.d2.seed"),
     "d1_seed_beyond_64_bits": (("perturbations", "d1"),
                                {"kind": "piecewise_random", "low": 0.0, "high": 0.1, "hold": 1.0, "seed": 2 ** 63},
                                "perturbations.d1.seed"),
@@ -385,7 +366,7 @@ def test_toml_file_with_an_invalid_value_names_the_field(paper, tmp_path):
     data = paper.to_dict()
     data["perturbations"]["d_max"] = 1.5
     path = tmp_path / "bad_dmax.toml"
-    path.write_text(to_toml(data))
+    path.write_text(toml_text(data))
     with pytest.raises(ScenarioError, match="perturbations.d_max"):
         Scenario.from_toml(path)
 
@@ -442,7 +423,7 @@ VALID = {
     "gamma_subnormal": (("ismc", "gamma"), 1e-320),
     "epsilon_smallest_float": (("switching", "epsilon"), 5e-324),
     "seed_at_the_limit": (("perturbations", "d1"),
-                          {"kind": "piecewise_random", "low": 0.0, "high": 0.1, "hold": 1.0, "seed": 2 ** 63 - 1}),
+                          {"kind": "piecewise_random", "low": 0.0, "high": 0.1, "hold": 1.0, "seed": MAX_SEED}),
     "figure_eight_on_a_line_for_3_s": (("reference",), {"kind": "figure_eight", "wx": 0.0}),
 }
 
@@ -524,7 +505,7 @@ def test_a_file_that_is_not_utf_8_is_named(tmp_path, raw):
 
 def test_an_unreadable_file_is_named(tmp_path, monkeypatch):
     path = tmp_path / "secret.toml"
-    path.write_text(to_toml(Scenario.preset("paper").to_dict()))
+    path.write_text(toml_text(Scenario.preset("paper").to_dict()))
     path.chmod(0)
     if os.access(path, os.R_OK):  # root reads anything: make the operating system's refusal happen anyway
         def refuse(self, *args, **kwargs):
@@ -545,7 +526,7 @@ def test_a_fifo_is_refused_without_reading_it(tmp_path):
 
 def test_a_file_above_the_size_limit_is_refused(tmp_path):
     path = tmp_path / "big.toml"
-    path.write_text(to_toml(Scenario.preset("paper").to_dict()) + "#" * MAX_FILE_BYTES)
+    path.write_text(toml_text(Scenario.preset("paper").to_dict()) + "#" * MAX_FILE_BYTES)
     with pytest.raises(ScenarioError, match=f"larger than {MAX_FILE_BYTES} bytes"):
         Scenario.from_toml(path)
 
@@ -577,7 +558,7 @@ def test_load_tells_files_presets_and_neither_apart(tmp_path):
     with pytest.raises(ScenarioError, match="unknown scenario preset"):
         Scenario.load("a\0b")
     path = tmp_path / "paper"  # an existing file without the .toml suffix is a file
-    path.write_text(to_toml(Scenario.preset("paper").to_dict()))
+    path.write_text(toml_text(Scenario.preset("paper").to_dict()))
     assert Scenario.load(path) == Scenario.preset("paper")
 
 
@@ -704,7 +685,7 @@ def test_fuzz_mutated_scenario_dicts(data):
 
 
 def _toml_key(key: str) -> str:
-    return json.dumps(key)
+    return toml_value(key)
 
 
 def _toml_any(value) -> str:
@@ -715,7 +696,7 @@ def _toml_any(value) -> str:
         return "{ " + ", ".join(f"{_toml_key(k)} = {_toml_any(v)}" for k, v in value.items()) + " }"
     if isinstance(value, list):
         return "[" + ", ".join(_toml_any(v) for v in value) + "]"
-    return _toml_value(value)
+    return toml_value(value)
 
 
 _PUNCTUATION = list("[]{}=\"'.,#\n\t -+_:eE0123456789abcxyz") + ["é", "\u2028", "\x00", "\x7f", "inf", "nan"]
@@ -732,7 +713,7 @@ def test_fuzz_toml_text(fuzz_file, data):
     """TOML text: the preset's with random edits, generated documents, or deep nesting, loaded from a file."""
     kind = data.draw(st.sampled_from(["edited", "mutated", "generated", "deep"]))
     if kind == "edited":
-        text = to_toml(_PRESET)
+        text = toml_text(_PRESET)
         for _ in range(data.draw(st.integers(1, 4))):
             i = data.draw(st.integers(0, len(text)))
             j = data.draw(st.integers(i, min(len(text), i + 12)))
@@ -751,7 +732,7 @@ def test_fuzz_toml_text(fuzz_file, data):
     _check_outcome(lambda: Scenario.from_toml(fuzz_file), fuzz_file)
 
 
-_PRESET_BYTES = to_toml(_PRESET).encode()
+_PRESET_BYTES = toml_text(_PRESET).encode()
 
 
 @settings(_FUZZ, max_examples=150 * FUZZ_SCALE)

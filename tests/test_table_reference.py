@@ -16,11 +16,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import fmi2_callbacks, scenario_toml
+from conftest import fmi2_callbacks
 from scipy.interpolate import CubicSpline
 
 from fmu_src.reference import MAX_WAYPOINTS, parse_waypoints, reference_from_dict
-from fmu_src.scenario import MAX_FILE_BYTES, Scenario, ScenarioError
+from fmu_src.scenario import Scenario, ScenarioError
+from fmu_src.validation import MAX_FILE_BYTES
+from orchestrator.campaign import toml_text
 
 # an open path (natural ends) and a closed lap (periodic), both inside |x|, |y| <= 1.6 at speeds like the paper's
 OPEN = {"kind": "table", "t": [0.0, 3.0, 5.5, 9.0, 12.0, 16.0, 20.0],
@@ -198,7 +200,7 @@ def _lap_toml(folder: Path, csv_text: str | None, file_name: str = "lap.csv", **
     data = _base()
     data["reference"] = {"kind": "table", "file": file_name, "periodic": True, **reference}
     path = folder / "scenario.toml"
-    path.write_text(scenario_toml(data))
+    path.write_text(toml_text(data))
     if csv_text is not None:
         (folder / "lap.csv").write_text(csv_text)
     return path

@@ -11,11 +11,9 @@ from fmu_src.fmi import BaseSlave, Var
 import plant_model
 from plant_model import perturbation_from_dict
 from plant_model.perturbations import check_admissible
+from fmu_src.validation import D_MAX_BOUNDS, MAX_SUBSTEPS
 
 _KINDS = ("constant", "sinusoid", "piecewise_random")
-#: Most internal sub-steps per communication step (each costs an Euler or RK4 step: more would let a parameter
-#: keep the host waiting; found by the FMU fuzz with substeps = 2^31 - 1).
-MAX_SUBSTEPS = 10_000
 
 
 def _profile_vars(i: int, default: dict) -> tuple:
@@ -43,7 +41,7 @@ class UnicyclePlant(BaseSlave):
         Var("x0", "parameter", "fixed", "Real", "m", "Initial position x", 1.5),
         Var("y0", "parameter", "fixed", "Real", "m", "Initial position y", 1.5),
         Var("theta0", "parameter", "fixed", "Real", "rad", "Initial heading", 1.5),
-        Var("d_max", "parameter", "fixed", "Real", None, "Upper bound of d1, d2 (0 < d_max < 1)", 0.6),
+        Var("d_max", "parameter", "fixed", "Real", None, f"Upper bound of d1, d2 ({D_MAX_BOUNDS[0]:g} < d_max < {D_MAX_BOUNDS[1]:g})", 0.6),
         *_profile_vars(1, {"kind": "sinusoid", "offset": 0.5, "amplitude": 0.1, "frequency": 3.0, "phase": 0.0}),
         *_profile_vars(2, {"kind": "sinusoid", "offset": 0.5, "amplitude": 0.1, "frequency": 1.0,
                            "phase": 1.5707963267948966}),
@@ -72,8 +70,9 @@ class UnicyclePlant(BaseSlave):
         return profile
 
     def validate_parameters(self):
-        if not 0.0 < self.d_max < 1.0:
-            raise ValueError(f"parameter 'd_max' = {self.d_max} must satisfy 0 < d_max < 1")
+        lower, upper = D_MAX_BOUNDS
+        if not lower < self.d_max < upper:
+            raise ValueError(f"parameter 'd_max' = {self.d_max} must satisfy {lower:g} < d_max < {upper:g}")
         if self.method not in plant_model.UnicyclePlant.METHODS:
             raise ValueError(f"parameter 'method' = {self.method!r} must be one of {', '.join(plant_model.UnicyclePlant.METHODS)}")
         if not 1 <= self.substeps <= MAX_SUBSTEPS:

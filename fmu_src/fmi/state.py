@@ -26,6 +26,8 @@ from pathlib import Path
 from typing import Any, Optional
 from xml.etree import ElementTree
 
+from fmu_src.validation import FMI_INTEGER
+
 __all__ = ["FORMAT", "HEADER_BYTES", "MAX_STATE_BYTES", "PAYLOAD_KEYS", "StateError", "encode", "decode", "plain",
            "shape_problem", "variable_problem", "read_guid"]
 
@@ -39,7 +41,6 @@ HEADER_BYTES = _HEADER.size
 #: scenario allows is well below this).
 MAX_STATE_BYTES = 16 * 1024 * 1024
 PAYLOAD_KEYS = ("model", "guid", "phase", "time", "start_time", "stop_time", "variables", "internal")
-_INT32 = (-2 ** 31, 2 ** 31 - 1)
 #: Longest String variable value kept in a state.
 MAX_STRING = 65536
 
@@ -163,7 +164,7 @@ def variable_problem(var: Any, value: Any) -> Optional[str]:
                                          or (var.max is not None and value > var.max)):
             return f"{where} = {value} lies outside [{var.min}, {var.max}]"
     elif var.type == "Integer":
-        if isinstance(value, bool) or not isinstance(value, int) or not _INT32[0] <= value <= _INT32[1]:
+        if isinstance(value, bool) or not isinstance(value, int) or not FMI_INTEGER[0] <= value <= FMI_INTEGER[1]:
             return f"{where} must be a 32-bit integer, not {value!r}"
     elif var.type == "Boolean":
         if not isinstance(value, bool):

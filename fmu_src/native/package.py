@@ -31,6 +31,7 @@ from fmu_src.fmi.package import STAMP, _source_digest, check_variant, design_var
 from fmu_src.fmi.slave import BaseSlave, Var
 from fmu_src.outputs import Staged, Stop
 from fmu_src.scenario import Scenario, ScenarioError
+from fmu_src.validation import D_MAX_BOUNDS, FMI_INTEGER, MAX_SUBSTEPS
 
 from . import mpc_codegen
 from .compiler import FLAGS, compile_shared
@@ -45,7 +46,6 @@ GENERATION_TOOL = "fmu_src.native (C99 + FMI 2.0 co-simulation layer)"
 REFERENCE_KINDS = ("figure_eight", "circle")
 #: the MPC solver the native controller runs (fmu_src/native/mpc_codegen.py)
 NATIVE_MPC_SOLVER = "rti"
-_INT32 = (-2 ** 31, 2 ** 31 - 1)
 _C_ENUMS = {
     "type": {"Real": "FMI2L_REAL", "Integer": "FMI2L_INTEGER", "Boolean": "FMI2L_BOOLEAN", "String": "FMI2L_STRING"},
     "causality": {"parameter": "FMI2L_PARAMETER", "calculatedParameter": "FMI2L_CALCULATED_PARAMETER",
@@ -68,9 +68,9 @@ def model_classes() -> dict:
 def _model_constants(name: str) -> dict[str, str]:
     """The numbers of a model's Python definition that its C file needs, as exact C literals."""
     if name == "UnicyclePlant":
-        from fmu_src.fmi.plant import MAX_SUBSTEPS
-
-        return {"UNICYCLE_PLANT_MAX_SUBSTEPS": str(int(MAX_SUBSTEPS))}
+        return {"UNICYCLE_PLANT_MAX_SUBSTEPS": str(int(MAX_SUBSTEPS)),
+                "UNICYCLE_PLANT_D_MAX_LOWER": float(D_MAX_BOUNDS[0]).hex(),
+                "UNICYCLE_PLANT_D_MAX_UPPER": float(D_MAX_BOUNDS[1]).hex()}
     if name == "UnicycleReference":
         from fmu_src import reference
         from fmu_src.fmi.reference import UnicycleReference
@@ -104,7 +104,7 @@ def _start(var: Var, starts: dict, model: str):
     value = starts.get(var.name, var.start)
     if value is None:
         return None
-    if var.type == "Integer" and not _INT32[0] <= int(value) <= _INT32[1]:
+    if var.type == "Integer" and not FMI_INTEGER[0] <= int(value) <= FMI_INTEGER[1]:
         raise ScenarioError(f"{model}: the value {int(value)} of '{var.name}' does not fit the FMU's 32-bit Integer "
                             f"parameter (native kind)")
     if var.type == "String" and len(str(value).encode("utf-8")) >= 128:

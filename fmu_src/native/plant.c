@@ -133,8 +133,9 @@ static int check_profile(Fmi2lContext *ctx, const Fmi2lValue *v, int i, double d
 static int plant_validate(Fmi2lContext *ctx, const Fmi2lValue *v) {
     double d_max = v[VR_d_max].r;
     const char *method = v[VR_method].s;
-    if (!(0.0 < d_max && d_max < 1.0)) {
-        fmi2l_error(ctx, "parameter 'd_max' = %.17g must satisfy 0 < d_max < 1", d_max);
+    if (!(UNICYCLE_PLANT_D_MAX_LOWER < d_max && d_max < UNICYCLE_PLANT_D_MAX_UPPER)) {
+        fmi2l_error(ctx, "parameter 'd_max' = %.17g must satisfy %g < d_max < %g", d_max, UNICYCLE_PLANT_D_MAX_LOWER,
+                    UNICYCLE_PLANT_D_MAX_UPPER);
         return 1;
     }
     if (strcmp(method, "euler") != 0 && strcmp(method, "rk4") != 0) {
