@@ -35,7 +35,7 @@ from fmu_src.design_document import VARIANTS
 from fmu_src.reference import reference_from_dict
 from fmu_src.scenario import Scenario, ScenarioError, read_waypoints
 from fmu_src.scenario import preset_names as scenario_presets
-from fmu_src.validation import MAX_SAMPLING_SEED, MAX_SEED, DocumentError, exact, show
+from fmu_src.validation import MAX_MAGNITUDE, MAX_SAMPLING_SEED, MAX_SEED, DocumentError, exact, show
 
 from . import ENGINES
 from .summary import SETTLING_THRESHOLDS
@@ -313,7 +313,7 @@ def _base_scenario(value, folder: Path | None) -> Scenario:
     try:
         if isinstance(value, dict):
             return Scenario.from_dict(value)
-        if not isinstance(value, str) or not value:
+        if not isinstance(value, str):
             raise CampaignError(f"scenario: expected a preset name, a scenario file or a table, got {show(value)}")
         found = validation.preset_or_path(value, scenario_presets(), "scenario", folder, ScenarioError)
         return Scenario.from_toml(found) if isinstance(found, Path) else Scenario.preset(found)
@@ -451,7 +451,7 @@ def _reference(table, base: Scenario, folder: Path | None = None) -> dict:
                 raise CampaignError(f"{path}: give exactly one of wy and wy_over_wx")
             t = _ranges(path, raw, keys, required=("ax", "ay", "wx"))
             for k in ("ax", "ay"):
-                t[k].within(f"{path}.{k}", 0.0, 1e9, "an amplitude >= 0")
+                t[k].within(f"{path}.{k}", 0.0, MAX_MAGNITUDE, "an amplitude >= 0")
             if not t["wx"].low > 0:
                 raise CampaignError(f"{path}.wx: must be > 0 [rad/s], got {exact(t['wx'].low)}")
             reach = {"x": t["ax"].high + max(abs(t["cx"].low), abs(t["cx"].high)),

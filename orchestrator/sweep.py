@@ -35,7 +35,6 @@ import signal
 import tempfile
 import threading
 import time
-import tomllib
 import traceback
 import warnings
 from dataclasses import dataclass
@@ -43,7 +42,7 @@ from pathlib import Path
 
 from fmu_src.outputs import HOST, Interrupted, OutputError, Staged, Stop, owns_folder, scratch
 
-from .campaign import Campaign, CampaignError, toml_text
+from .campaign import Campaign, CampaignError, read, toml_text
 from . import sweep_report as report
 
 #: most cases in one task: larger batches cost less scheduling, smaller ones lose less to a kill and show progress
@@ -224,8 +223,8 @@ def check_out(out: Path, campaign: Campaign, resume: bool, root: Path | None) ->
         raise OutputError(f"campaign folder '{out}' holds no {CAMPAIGN_FILE} written by a sweep, so there is "
                           "nothing to resume; run without --resume to start a new campaign there")
     try:
-        before = Campaign.from_dict(tomllib.loads(recorded.read_text()))
-    except (CampaignError, tomllib.TOMLDecodeError, OSError, UnicodeDecodeError) as exc:
+        before = Campaign.from_dict(read(recorded))
+    except CampaignError as exc:
         raise CampaignError(f"--resume: {recorded} cannot be read back ({exc})") from None
     old, new = before.to_dict(), campaign.to_dict()
     differ = [k for k in new if old.get(k) != new.get(k) and k != "cases"]
