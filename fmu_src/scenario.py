@@ -65,6 +65,11 @@ def _number(path: str, value, integer: bool = False) -> float:
     return validation.number(path, value, integer, ScenarioError)
 
 
+def _positive(path: str, value, why: str = "") -> float:
+    """``validation.positive``, refusing with a ``ScenarioError``."""
+    return validation.positive(path, value, why, ScenarioError)
+
+
 def _interval(path: str, value) -> tuple[float, float]:
     if not isinstance(value, list) or len(value) != 2:
         raise ScenarioError(f"{path}: expected [lower, upper], got {show(value)}")
@@ -222,12 +227,8 @@ class Scenario:
         if not isinstance(data["description"], str):
             raise ScenarioError(f"description: expected a string, got {show(data['description'])}")
 
-        stop_time = _number("stop_time", data["stop_time"])
-        step_size = _number("step_size", data["step_size"])
-        if stop_time <= 0:
-            raise ScenarioError(f"stop_time: must be > 0, got {exact(stop_time)}")
-        if step_size <= 0:
-            raise ScenarioError(f"step_size: must be > 0, got {exact(step_size)}")
+        stop_time = _positive("stop_time", data["stop_time"])
+        step_size = _positive("step_size", data["step_size"])
         if step_size > stop_time:
             raise ScenarioError(f"step_size: must not exceed stop_time ({exact(stop_time)}), got {exact(step_size)}")
         _check_steps(stop_time, step_size)
@@ -269,20 +270,14 @@ class Scenario:
         if half_width < 0:
             raise ScenarioError(f"initial.interval_half_width: must be >= 0, got {exact(half_width)}")
 
-        gamma = _number("ismc.gamma", data["ismc"]["gamma"])
-        if gamma <= 0:
-            raise ScenarioError(f"ismc.gamma: must be > 0 (Lemma 1), got {exact(gamma)}")
+        gamma = _positive("ismc.gamma", data["ismc"]["gamma"], " (Lemma 1)")
 
         mpc = data["mpc"]
         horizon = _number("mpc.horizon", mpc["horizon"], integer=True)
         if not 1 <= horizon <= MAX_HORIZON:
             raise ScenarioError(f"mpc.horizon: N must lie in [1, {MAX_HORIZON}] (MAX_HORIZON), got {horizon}")
-        pred_step = _number("mpc.prediction_step", mpc["prediction_step"])
-        app_time = _number("mpc.application_time", mpc["application_time"])
-        if pred_step <= 0:
-            raise ScenarioError(f"mpc.prediction_step: must be > 0, got {exact(pred_step)}")
-        if app_time <= 0:
-            raise ScenarioError(f"mpc.application_time: h must be > 0, got {exact(app_time)}")
+        pred_step = _positive("mpc.prediction_step", mpc["prediction_step"])
+        app_time = _positive("mpc.application_time", mpc["application_time"], " (the application time h)")
         if app_time >= horizon * pred_step:
             raise ScenarioError(f"mpc.application_time: h must lie in (0, T) with T = N * prediction_step "
                                 f"= {exact(horizon * pred_step)}, got {exact(app_time)}")
@@ -311,9 +306,7 @@ class Scenario:
             raise ScenarioError(f"mpc.time_budget: a fraction of h in [0, {MAX_TIME_BUDGET:g}] (0 = no budget), got "
                                 f"{exact(time_budget)}")
 
-        epsilon = _number("switching.epsilon", data["switching"]["epsilon"])
-        if epsilon <= 0:
-            raise ScenarioError(f"switching.epsilon: must be > 0, eq. (22), got {exact(epsilon)}")
+        epsilon = _positive("switching.epsilon", data["switching"]["epsilon"], " (eq. (22))")
 
         bounds = reference.bounds(stop_time, bounds_grid_step(stop_time, step_size))
         if not bounds["v_d_min"] > 1e-6 * bounds["v_d_max"]:

@@ -116,6 +116,15 @@ def number(path: str, value, integer: bool = False, error: type[Error] = Documen
     return int(value) if integer else float(value)
 
 
+def positive(path: str, value, why: str = "", error: type[Error] = DocumentError) -> float:
+    """``value`` as a ``number`` > 0; else ``error`` naming ``path`` and the rule (followed by ``why``, e.g.
+    " (Lemma 1)")."""
+    x = number(path, value, error=error)
+    if not x > 0:
+        raise error(f"{path}: must be > 0{why}, got {exact(x)}")
+    return x
+
+
 def seed(path: str, value, high: int = MAX_SEED, error: type[Error] = DocumentError) -> int:
     """``value`` as a seed: an integer (an integral float too) in [0, ``high``]; else ``error`` naming ``path``.
     ``high`` is ``MAX_SEED`` for a seed an FMU receives, ``MAX_SAMPLING_SEED`` for a campaign's sampling seed."""

@@ -166,9 +166,7 @@ class Campaign:
             base = base.replace(stop_time=stop_time)
         except ScenarioError as exc:
             raise CampaignError(f"stop_time: {exc}") from None
-        timeout = _number("case_timeout", data.get("case_timeout", 600.0))
-        if not timeout > 0:
-            raise CampaignError(f"case_timeout: must be > 0 [s], got {exact(timeout)}")
+        timeout = validation.positive("case_timeout", data.get("case_timeout", 600.0), " [s]", CampaignError)
         criteria = _criteria(data.get("criteria", {}))
         initial = _initial(data.get("initial", {}), base)
         perturbations = _perturbations(data.get("perturbations", {}), base.d_max)
@@ -332,12 +330,11 @@ def _criteria(table) -> tuple[tuple[float, float], ...]:
         _table(path, row, ("threshold", "by"))
         if set(row) != {"threshold", "by"}:
             raise CampaignError(f"{path}: needs both threshold and by")
-        thr, by = _number(f"{path}.threshold", row["threshold"]), _number(f"{path}.by", row["by"])
+        thr = _number(f"{path}.threshold", row["threshold"])
         if thr not in SETTLING_THRESHOLDS:
             raise CampaignError(f"{path}.threshold: must be one of the summary's settling thresholds "
                                 f"{', '.join(f'{t:g}' for t in SETTLING_THRESHOLDS)}, got {exact(thr)}")
-        if not by > 0:
-            raise CampaignError(f"{path}.by: must be > 0 [s], got {exact(by)}")
+        by = validation.positive(f"{path}.by", row["by"], " [s]", CampaignError)
         out.append((thr, by))
     if len({thr for thr, _ in out}) != len(out):
         raise CampaignError("criteria.settling: each threshold at most once")
