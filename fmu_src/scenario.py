@@ -1,8 +1,10 @@
 """Scenario: the sets, perturbations, reference and tuning of Section V, loaded from TOML and validated.
 
-Every value is checked on load; an invalid one raises ``ScenarioError`` naming the field (or the file) and the rule,
-whatever the input (wrong types at any level, huge or tiny numbers, deep nesting, unknown keys, bytes that are not
-UTF-8).  The limits below protect the machine and are checked before any work starts.  The reference bounds (v_d
+Every value is checked on load; an invalid one raises ``ScenarioError`` (a ``fmu_src.validation.DocumentError``)
+naming the field (or the file) and the rule, whatever the input (wrong types at any level, huge or tiny numbers, deep
+nesting, unknown keys, bytes that are not UTF-8).  The rules shared with the other documents and the limits that
+protect the machine or that a later layer needs (the FMI Integer of a seed, d_max, the horizon, the number of steps,
+the file size) are ``fmu_src.validation``'s, checked before any work starts.  The reference bounds (v_d
 min/max, max |w_d|) are computed from the trajectory over [0, stop_time], never typed in.
 """
 
@@ -143,10 +145,10 @@ def read_waypoints(reference: dict, folder: Path) -> dict:
     becomes ``{"kind": "table", "t": [...], "x": [...], "y": [...], ...}`` (any other table is returned as it is).
 
     The file name is a relative path ending in .csv, without '..', taken relative to ``folder`` (the scenario
-    file's); the file is UTF-8 CSV of at most ``MAX_FILE_BYTES`` (``fmu_src.reference.parse_waypoints``), its
-    numbers within ``MAX_MAGNITUDE``, its waypoints checked by ``fmu_src.reference.table_reference``: every problem
-    is a ``ScenarioError`` "reference.file: <path>: line <n>: ...".  The waypoints are copied into the scenario, so
-    the scenario (``to_dict``, a reproducer, the reference FMU) never needs the file again.
+    file's); the file is UTF-8 CSV of at most ``validation.MAX_FILE_BYTES`` (``fmu_src.reference.parse_waypoints``),
+    its numbers within ``validation.MAX_MAGNITUDE``, its waypoints checked by ``fmu_src.reference.table_reference``:
+    every problem is a ``ScenarioError`` "reference.file: <path>: line <n>: ...".  The waypoints are copied into the
+    scenario, so the scenario (``to_dict``, a reproducer, the reference FMU) never needs the file again.
     """
     if not (isinstance(reference, dict) and reference.get("kind") == "table" and "file" in reference):
         return reference
@@ -341,7 +343,8 @@ class Scenario:
 
     @classmethod
     def from_toml(cls, path: str | Path) -> "Scenario":
-        """Load and validate a TOML scenario file (``validation.read_toml``: UTF-8, at most ``MAX_FILE_BYTES``)."""
+        """Load and validate a TOML scenario file (``validation.read_toml``: UTF-8, at most ``MAX_FILE_BYTES``
+        bytes)."""
         path = Path(path)
         data = validation.read_toml(path, "scenario file", ScenarioError)
         if isinstance(data.get("reference"), dict):

@@ -17,7 +17,8 @@ varied field a distribution:
 
 Sampling is a pure function of (seed, case index): case i draws from ``numpy.random.default_rng([seed, i])`` in a
 fixed order, so a rerun, a resumed campaign and one case run alone all see the same numbers.  Every invalid value
-raises ``CampaignError`` with one line naming the field and the rule (exit status 2 on the command line).
+raises ``CampaignError`` (a ``fmu_src.validation.DocumentError``, whose rules it shares with the scenario) with one
+line naming the field and the rule (exit status 2 on the command line).
 """
 
 from __future__ import annotations
