@@ -15,7 +15,6 @@ import re
 import reprlib
 import tomllib
 from pathlib import Path
-from typing import TypeVar
 
 # ----------------------------------------------------------------------------------------------- cross-layer limits
 FMI_INTEGER = (-2 ** 31, 2 ** 31 - 1)
@@ -67,9 +66,6 @@ class DocumentError(ValueError):
         super().__init__("".join(c if c.isprintable() else repr(c)[1:-1] for c in str(message)))
 
 
-Error = TypeVar("Error", bound=DocumentError)
-
-
 class _Short(reprlib.Repr):
     """A short repr of user values for messages: deep or long containers and huge integers are abbreviated."""
 
@@ -102,7 +98,7 @@ def finite(value) -> float | None:
     return number if math.isfinite(number) else None
 
 
-def number(path: str, value, integer: bool = False, error: type[Error] = DocumentError) -> float:
+def number(path: str, value, integer: bool = False, error: type[DocumentError] = DocumentError) -> float:
     """``value`` as a float (an int if ``integer``): a finite number of magnitude at most ``MAX_MAGNITUDE``;
     else ``error`` naming ``path``.  An integer of any size is compared exactly, never converted to a float first."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -116,7 +112,7 @@ def number(path: str, value, integer: bool = False, error: type[Error] = Documen
     return int(value) if integer else float(value)
 
 
-def positive(path: str, value, why: str = "", error: type[Error] = DocumentError) -> float:
+def positive(path: str, value, why: str = "", error: type[DocumentError] = DocumentError) -> float:
     """``value`` as a ``number`` > 0; else ``error`` naming ``path`` and the rule (followed by ``why``, e.g.
     " (Lemma 1)")."""
     x = number(path, value, error=error)
@@ -125,7 +121,7 @@ def positive(path: str, value, why: str = "", error: type[Error] = DocumentError
     return x
 
 
-def seed(path: str, value, high: int = MAX_SEED, error: type[Error] = DocumentError) -> int:
+def seed(path: str, value, high: int = MAX_SEED, error: type[DocumentError] = DocumentError) -> int:
     """``value`` as a seed: an integer (an integral float too) in [0, ``high``]; else ``error`` naming ``path``.
     ``high`` is ``MAX_SEED`` for a seed an FMU receives, ``MAX_SAMPLING_SEED`` for a campaign's sampling seed."""
     if (isinstance(value, bool) or not isinstance(value, (int, float))
@@ -135,7 +131,7 @@ def seed(path: str, value, high: int = MAX_SEED, error: type[Error] = DocumentEr
     return int(value)
 
 
-def name(value, max_length: int, folder: str, error: type[Error] = DocumentError) -> str:
+def name(value, max_length: int, folder: str, error: type[DocumentError] = DocumentError) -> str:
     """The ``name`` of a document: 1 to ``max_length`` characters of ``NAME``, not '.' or '..', as it names the
     output folder ``folder``; else ``error``."""
     if not isinstance(value, str) or len(value) > max_length or not NAME.fullmatch(value) or value in (".", ".."):
@@ -144,7 +140,7 @@ def name(value, max_length: int, folder: str, error: type[Error] = DocumentError
     return value
 
 
-def d_max(path: str, value, error: type[Error] = DocumentError) -> float:
+def d_max(path: str, value, error: type[DocumentError] = DocumentError) -> float:
     """``value`` as d_max: a number in the open interval ``D_MAX_BOUNDS``; else ``error`` naming ``path``."""
     bound = number(path, value, error=error)
     lower, upper = D_MAX_BOUNDS
@@ -154,7 +150,7 @@ def d_max(path: str, value, error: type[Error] = DocumentError) -> float:
 
 
 # ----------------------------------------------------------------------------------------------- files
-def read_text(path: Path, what: str, error: type[Error] = DocumentError, suffix: str = ".toml",
+def read_text(path: Path, what: str, error: type[DocumentError] = DocumentError, suffix: str = ".toml",
               format: str = "TOML", where: str = "") -> str:
     """The UTF-8 text of the ``what`` file ``path``, of at most ``MAX_FILE_BYTES``; every way the file can be unusable
     raises ``error`` naming it (after ``where``, the field that named it, if any).  A FIFO, socket or device is never
@@ -184,7 +180,7 @@ def read_text(path: Path, what: str, error: type[Error] = DocumentError, suffix:
                     f"{format} requires") from None
 
 
-def parse_toml(text: str, where: str, error: type[Error] = DocumentError) -> dict:
+def parse_toml(text: str, where: str, error: type[DocumentError] = DocumentError) -> dict:
     """The table of the TOML ``text`` (of the file or field ``where``); text TOML refuses, or ``tomllib`` cannot
     hold, raises ``error`` naming ``where``."""
     try:
@@ -197,7 +193,7 @@ def parse_toml(text: str, where: str, error: type[Error] = DocumentError) -> dic
         raise error(f"{where}: cannot be read as TOML (arrays or tables nested too deeply)") from None
 
 
-def read_toml(path: Path, what: str, error: type[Error] = DocumentError) -> dict:
+def read_toml(path: Path, what: str, error: type[DocumentError] = DocumentError) -> dict:
     """The table in the TOML ``what`` file ``path`` (``read_text``, then ``parse_toml``)."""
     return parse_toml(read_text(path, what, error), str(path), error)
 
@@ -216,7 +212,7 @@ def names_a_file(text: str, folder: Path | None = None) -> bool:
 
 
 def preset_or_path(text, presets: list[str], what: str, folder: Path | None = None,
-                   error: type[Error] = DocumentError) -> str | Path:
+                   error: type[DocumentError] = DocumentError) -> str | Path:
     """The document ``text`` names: a ``Path`` (``names_a_file``; relative to ``folder`` unless absolute) or the name
     of one of ``presets``; an empty text (``Path('')`` would be the working directory) and an unknown preset raise
     ``error``."""
@@ -229,7 +225,7 @@ def preset_or_path(text, presets: list[str], what: str, folder: Path | None = No
     return preset(text, presets, what, error)
 
 
-def preset(text: str, presets: list[str], what: str, error: type[Error] = DocumentError) -> str:
+def preset(text: str, presets: list[str], what: str, error: type[DocumentError] = DocumentError) -> str:
     """``text`` if it is one of ``presets`` (the ``what`` documents shipped with the package), else ``error``."""
     if text not in presets:
         raise error(f"unknown {what} preset {show(text)}; available: {', '.join(presets)} (or give a {what} TOML "
