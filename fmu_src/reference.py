@@ -12,13 +12,12 @@ from __future__ import annotations
 import csv
 import io
 import math
-import reprlib
 from bisect import bisect_right
 from dataclasses import dataclass
 
 import numpy as np
 
-from .validation import finite
+from .validation import finite, show
 
 #: a signal whose grid values spread by at most this fraction of their magnitude is constant up to rounding
 _FLAT = 1e-13
@@ -383,16 +382,6 @@ class Table(_Reference):
         return {"kind": "table", "t": list(self.t), "x": list(self.x), "y": list(self.y), "periodic": self.periodic}
 
 
-def _shown(value) -> str:
-    """A waypoint value that is not a finite number, for a message: a float as it is, else its type (an int is
-    one beyond the float range)."""
-    if isinstance(value, float):
-        return reprlib.repr(value)
-    if isinstance(value, int) and not isinstance(value, bool):
-        return "an integer beyond the float range"
-    return type(value).__name__
-
-
 def check_waypoints(t, x, y, periodic: bool, name: str = "reference", label=None) -> None:
     """Refuse waypoints no reference can follow, with one ``ValueError`` naming the waypoint: fewer than
     ``MIN_WAYPOINTS`` or more than ``MAX_WAYPOINTS``, a value that is not a finite number, a first time other than
@@ -413,7 +402,7 @@ def check_waypoints(t, x, y, periodic: bool, name: str = "reference", label=None
     for column, values in zip(COLUMNS, (t, x, y)):
         for i, value in enumerate(values):
             if finite(value) is None:
-                raise ValueError(f"{label(i, column)}: must be a finite number, got {_shown(value)}")
+                raise ValueError(f"{label(i, column)}: must be a finite number, got {show(value)}")
     if t[0] != 0:
         raise ValueError(f"{label(0, 't')}: the first waypoint's time must be 0 (the start of the run), got {t[0]:g}")
     for i in range(1, n):
@@ -437,10 +426,10 @@ def table_reference(t, x, y, periodic=False, name: str = "reference", label=None
     or stops (v_d <= 1e-6 v_d,max) anywhere on the table's span (its first lap if periodic) raises ``ValueError``:
     a path that turns back between two waypoints stops there."""
     if not isinstance(periodic, bool):
-        raise ValueError(f"{name}.periodic: expected true or false, got {reprlib.repr(periodic)}")
+        raise ValueError(f"{name}.periodic: expected true or false, got {show(periodic)}")
     for column, values in zip(COLUMNS, (t, x, y)):
         if not isinstance(values, (list, tuple)):
-            raise ValueError(f"{name}.{column}: expected a list of numbers, got {reprlib.repr(values)}")
+            raise ValueError(f"{name}.{column}: expected a list of numbers, got {show(values)}")
     check_waypoints(t, x, y, periodic, name, label)
     overflow = (f"{name}: the spline through the waypoints overflows (waypoint times too close together for the "
                 f"distances between them)")
@@ -487,11 +476,11 @@ def parse_waypoints(text: str, where: str) -> tuple[list[float], list[float], li
                 try:
                     value = float(field)
                 except ValueError:
-                    raise ValueError(f"{where}: line {n}: {column} = {reprlib.repr(field.strip())} is not a "
+                    raise ValueError(f"{where}: line {n}: {column} = {show(field.strip())} is not a "
                                      f"number") from None
                 if not math.isfinite(value):
                     raise ValueError(f"{where}: line {n}: {column} must be a finite number, got "
-                                     f"{reprlib.repr(field.strip())}")
+                                     f"{show(field.strip())}")
                 values.append(value)
             lines.append(n)
             if len(lines) > MAX_WAYPOINTS:
@@ -514,7 +503,7 @@ def reference_from_dict(data: dict, name: str = "reference"):
         raise ValueError(f"{name}: expected a table with a 'kind' key ({', '.join(_KINDS)})")
     kind = data["kind"]
     if not isinstance(kind, str) or kind not in _KINDS:
-        raise ValueError(f"{name}.kind: unknown reference kind {reprlib.repr(kind)}; expected one of "
+        raise ValueError(f"{name}.kind: unknown reference kind {show(kind)}; expected one of "
                          f"{', '.join(_KINDS)}")
     if kind == "table":
         return _table_from_dict(data, name)
@@ -522,14 +511,14 @@ def reference_from_dict(data: dict, name: str = "reference"):
     allowed = {f for f in cls.__dataclass_fields__ if not f.startswith("_")}
     unknown = set(data) - allowed - {"kind"}
     if unknown:
-        raise ValueError(f"{name}: unknown key(s) {', '.join(sorted(map(reprlib.repr, unknown)))} for kind {kind!r}")
+        raise ValueError(f"{name}: unknown key(s) {', '.join(sorted(map(show, unknown)))} for kind {kind!r}")
     kwargs = {}
     for key, value in data.items():
         if key == "kind":
             continue
         number = finite(value)
         if number is None:
-            raise ValueError(f"{name}.{key} must be a finite number, got {_shown(value)}")
+            raise ValueError(f"{name}.{key} must be a finite number, got {show(value)}")
         kwargs[key] = number
     ref = cls(**kwargs)
     if kind == "circle" and not ref.radius > 0.0:
@@ -548,7 +537,7 @@ def _table_from_dict(data: dict, name: str) -> Table:
                          f"the scenario file); here give the waypoints inline as {name}.t, {name}.x and {name}.y")
     unknown = set(data) - {"kind", "periodic", *COLUMNS}
     if unknown:
-        raise ValueError(f"{name}: unknown key(s) {', '.join(sorted(map(reprlib.repr, unknown)))} for kind 'table'; "
+        raise ValueError(f"{name}: unknown key(s) {', '.join(sorted(map(show, unknown)))} for kind 'table'; "
                          f"allowed: t, x, y, periodic (or file in a scenario file)")
     missing = [c for c in COLUMNS if c not in data]
     if missing:
