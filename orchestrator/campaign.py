@@ -108,7 +108,7 @@ def _table(path: str, value, allowed) -> dict:
         raise CampaignError(f"{path}: expected a table, got {show(value)}")
     unknown = [k for k in value if k not in allowed]
     if unknown:
-        raise CampaignError(f"{path}: unknown key(s) {', '.join(map(repr, unknown))}; allowed: {', '.join(allowed)}")
+        raise CampaignError(f"{path}: unknown key(s) {', '.join(map(show, unknown))}; allowed: {', '.join(allowed)}")
     return value
 
 
@@ -250,7 +250,7 @@ class Campaign:
                     "phase": p["phase"].draw(rng)}
         low, high = sorted((p["range"].draw(rng), p["range"].draw(rng)))
         return {"kind": kind, "low": low, "high": high, "hold": p["hold"].draw(rng),
-                "seed": int(rng.integers(0, MAX_SEED + 1))}
+                "seed": int(rng.integers(0, MAX_SEED + 1))}  # the plant FMU's seed parameter: an FMI Integer
 
     def _reference(self, rng: np.random.Generator) -> tuple[dict, dict]:
         """A reference table and the draws that made it (the table's scales: its waypoints are no columns)."""
