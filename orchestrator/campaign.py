@@ -352,17 +352,22 @@ def _initial(table, base: Scenario) -> dict:
     return out
 
 
-def _perturbations(table, d_max: float) -> dict:
-    _table("perturbations", table, PERTURBATION_KINDS)
+def _kind_tables(section: str, table, kinds: dict):
+    """(kind, its keys, its path, a copy of its table) for each of ``kinds`` given as ``[<section>.<kind>]``, in the
+    order of ``kinds``; at least one must be given."""
+    _table(section, table, kinds)
     if not table:
-        raise CampaignError(f"perturbations: give at least one of {', '.join(PERTURBATION_KINDS)}")
+        raise CampaignError(f"{section}: give at least one of {', '.join(kinds)}")
+    for kind, keys in kinds.items():
+        if kind in table:
+            path = f"{section}.{kind}"
+            yield kind, keys, path, dict(_table(path, table[kind], keys))
+
+
+def _perturbations(table, d_max: float) -> dict:
     out = {}
     rule = f"|d_i| <= d_max = {exact(d_max)}"
-    for kind, keys in PERTURBATION_KINDS.items():
-        if kind not in table:
-            continue
-        path = f"perturbations.{kind}"
-        raw = dict(_table(path, table[kind], keys))
+    for kind, keys, path, raw in _kind_tables("perturbations", table, PERTURBATION_KINDS):
         if kind == "sinusoid":
             raw.setdefault("phase", 0.0)
         t = _ranges(path, raw, keys, required=keys)
@@ -428,17 +433,10 @@ def _table_kind(raw: dict, base: Scenario, folder: Path | None) -> dict:
 
 
 def _reference(table, base: Scenario, folder: Path | None = None) -> dict:
-    _table("reference", table, REFERENCE_KINDS)
-    if not table:
-        raise CampaignError(f"reference: give at least one of {', '.join(REFERENCE_KINDS)}")
     half_x = min(-base.x_set[0], base.x_set[1])
     half_y = min(-base.y_set[0], base.y_set[1])
     out = {}
-    for kind, keys in REFERENCE_KINDS.items():
-        if kind not in table:
-            continue
-        path = f"reference.{kind}"
-        raw = dict(_table(path, table[kind], keys))
+    for kind, keys, path, raw in _kind_tables("reference", table, REFERENCE_KINDS):
         if kind == "table":
             out[kind] = _table_kind(raw, base, folder)
             continue
