@@ -7,11 +7,12 @@ internal sub-steps; (v, omega) are held over a step.
 
 from __future__ import annotations
 
+from fmu_src import validation
 from fmu_src.fmi import BaseSlave, Var
+from fmu_src.validation import D_MAX_BOUNDS, MAX_SUBSTEPS
 import plant_model
 from plant_model import perturbation_from_dict
 from plant_model.perturbations import check_admissible
-from fmu_src.validation import D_MAX_BOUNDS, MAX_SUBSTEPS
 
 _KINDS = ("constant", "sinusoid", "piecewise_random")
 
@@ -71,9 +72,7 @@ class UnicyclePlant(BaseSlave):
         return profile
 
     def validate_parameters(self):
-        lower, upper = D_MAX_BOUNDS
-        if not lower < self.d_max < upper:
-            raise ValueError(f"parameter 'd_max' = {self.d_max} must satisfy {lower:g} < d_max < {upper:g}")
+        validation.d_max("parameter 'd_max'", self.d_max)
         if self.method not in plant_model.UnicyclePlant.METHODS:
             raise ValueError(f"parameter 'method' = {self.method!r} must be one of {', '.join(plant_model.UnicyclePlant.METHODS)}")
         if not 1 <= self.substeps <= MAX_SUBSTEPS:
