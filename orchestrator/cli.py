@@ -16,12 +16,12 @@ Exit status of ``design``, ``build`` and ``run``:
 
 ``sweep`` (a robustness campaign on Dask, ``orchestrator.sweep``) exits 0 when every case kept its constraints, 3
 when a case violated one, 1 when a case errored (before 3), 2 for a bad campaign file or option, 130/143 when
-stopped (the finished cases stay in the campaign folder; ``--resume`` continues).  ``check`` exits with the number
-of FMUs with problems (at most 124), 2 for a bad argument or a JUnit file that may not be written (refused before
-any check), 125 when the checks ran but the file system refused to write the JUnit file (a full disk: never a
-count), 130/143 when stopped.  A write the file system refuses (a full disk) is exit 1 for the other commands, one
-line naming the output and the file.  Errors are one line on stderr.  Progress goes to stderr (none
-with ``--quiet``): the FMU build as one step ("building the FMUs into D/ ... done in 7.9 s"), then a bar with the
+stopped (the finished cases stay in the campaign folder; ``--resume`` continues).  ``check`` exits 0 when every
+FMU passed, 1 when one or more have problems (their number on stderr), 2 for a bad argument or a JUnit file that
+may not be written (refused before any check), 125 when the checks ran but the file system refused to write the
+JUnit file (a full disk), 130/143 when stopped (``orchestrator.check``).  A write the file system refuses (a full
+disk) is exit 1 for the other commands, one line naming the output and the file.  Errors are one line on stderr.
+Progress goes to stderr (none with ``--quiet``): the FMU build as one step ("building the FMUs into D/ ... done in 7.9 s"), then a bar with the
 simulated time, its rate (simulated seconds per wall-clock second) and the time left.
 
 Start-up: this module imports only the standard library; ``main`` installs the signal handlers before anything
@@ -50,13 +50,9 @@ from pathlib import Path
 from fmu_src.outputs import MARKER, Interrupted, OutputError, Staged, Stop, WriteError, check_apart, owns_folder
 
 from . import FMU_KINDS, MASTERS
+from .check import EXIT_PROBLEMS, EXIT_REPORT_UNWRITTEN
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_VIOLATION = 0, 1, 2, 3
-#: ``check``: the checks ran (their results printed) but the JUnit file could not be written (a full disk); above
-#: every count of FMUs with problems, so that the two never mean the same, and below the signals' 128 + n
-EXIT_REPORT_UNWRITTEN = 125
-#: ``check``: the largest exit status that counts FMUs with problems
-MAX_CHECK_COUNT = 124
 #: the signals that stop a command cleanly; its exit status is then 128 + the signal number (130, 143)
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 BAR_FORMAT = ("{desc}: {percentage:3.0f}%|{bar}| t = {n:.1f}/{total:g} s [{elapsed}<{remaining}, "
@@ -264,15 +260,14 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="keep the finished cases in --out and run the others")
     p.add_argument("--quiet", action="store_true", help="no progress, no report text")
 
-    p = sub.add_parser("check", help="FMI compliance checks on FMUs; exit status = number of FMUs with problems",
+    p = sub.add_parser("check", help="FMI compliance checks on FMUs; exit status 1 when an FMU has problems",
                        formatter_class=raw,
                        description=_wrap("FMI 2.0 compliance checks on any FMU archives or extracted FMU folders, "
                                          "as a matrix of checks by FMU."),
                        epilog=_epilog(f"""exit status:
   0      every FMU passed
-  1-{MAX_CHECK_COUNT}  the number of FMUs with problems
-  2      also: a bad argument, or a JUnit file that may not be written (refused before any check; the error
-         line on stderr tells it from two FMUs with problems)
+  {EXIT_PROBLEMS}      one or more FMUs have problems (how many: the last line on stderr)
+  {EXIT_USAGE}      a bad argument, or a JUnit file that may not be written (refused before any check)
   {EXIT_REPORT_UNWRITTEN}    the checks ran, but the file system refused to write the JUnit file (a full disk)
   130    stopped by SIGINT (Ctrl-C), 143 by SIGTERM""",
                                       ["check build/fmus/UnicycleController.fmu",
@@ -287,12 +282,12 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _check(args, stop: Stop) -> int:
-    """``check``: the matrix of checks (``orchestrator.compliance``); exit status the number of FMUs with problems
-    (at most ``MAX_CHECK_COUNT``), 2 for a JUnit file that may not be written (refused before any check),
-    ``EXIT_REPORT_UNWRITTEN`` when the file system refuses to write the JUnit file after the checks ran, 130/143 when
-    stopped by a signal (``_raise_on_signals``)."""
-    from .check_report import ReportFileError, junit_file
-    from .compliance import check_fmus
+    """``check``: the matrix of checks (``orchestrator.check.compliance``); exit status (``orchestrator.check``) 0
+    when every FMU passed, ``EXIT_PROBLEMS`` when one or more have problems, ``EXIT_USAGE`` for a JUnit file that
+    may not be written (refused before any check), ``EXIT_REPORT_UNWRITTEN`` when the file system refuses to write
+    the JUnit file after the checks ran, 130/143 when stopped by a signal (``_raise_on_signals``)."""
+    from .check.compliance import check_fmus
+    from .check.report import ReportFileError, junit_file
 
     try:
         with _raise_on_signals("while checking the FMUs", stop), contextlib.ExitStack() as stack:
@@ -306,7 +301,7 @@ def _check(args, stop: Stop) -> int:
         return _fail(EXIT_REPORT_UNWRITTEN, str(exc))
     except Interrupted as exc:
         return _interrupted(exc.where, exc.signum)
-    return min(sum(bool(r.problems) for r in reports), MAX_CHECK_COUNT)
+    return EXIT_PROBLEMS if any(r.problems for r in reports) else EXIT_OK
 
 
 @contextlib.contextmanager

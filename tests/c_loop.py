@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from fmpy import read_model_description
 
-from orchestrator.hosts import empty_environment
+from orchestrator.check.hosts import empty_environment
 from fmu_src.law import DIAGNOSTIC_NAMES
 from fmu_src.systems.loop import COMMANDS, CONNECTIONS, ELEMENTS, POSE, REFERENCE, SEQUENTIAL_ORDER
 
@@ -84,7 +84,7 @@ def loop_arguments(fmu_dirs: dict[str, Path], steps: int, dt: float, out: Path,
 def run_loop(exe: Path, fmu_dirs: dict[str, Path], steps: int, dt: float, out: Path,
              settings: dict[str, dict] | None = None, wrapper: tuple[str, ...] = (),
              columns=None) -> subprocess.CompletedProcess:
-    """Run the C loop master with an empty environment (``orchestrator.hosts.empty_environment``: ``env -i`` keeping
+    """Run the C loop master with an empty environment (``orchestrator.check.hosts.empty_environment``: ``env -i`` keeping
     only PATH and the CPU-feature settings of this machine); ``settings`` and ``columns`` as in ``loop_arguments``;
     ``wrapper`` is a command that runs it (e.g. ``("chrt", "--fifo", "50")``)."""
     return subprocess.run([*empty_environment(), *wrapper, str(exe),

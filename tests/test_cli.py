@@ -174,7 +174,7 @@ def test_help_and_argument_errors_import_no_heavy_module(argv, code):
 #: the exit statuses each sub-command's --help must list (issue 17)
 HELP_EXIT_STATUSES = {"design": ("0", "1", "2", "130"), "build": ("0", "1", "2", "130"),
                       "run": ("0", "1", "2", "3", "130"), "sweep": ("0", "1", "2", "3", "130"),
-                      "check": ("0", "1-124", "2", "125", "130")}
+                      "check": ("0", "1", "2", "125", "130")}
 
 
 def _sub_help(sub: str, capsys) -> tuple[str, argparse.ArgumentParser]:

@@ -369,7 +369,7 @@ def test_check_counts_problems(capsys, built, tmp_path):
     assert code == 1 and f"{bad1}: not a readable zip archive, so not an FMU" in out
     assert err.strip() == "1 of 1 FMU(s) with problems"
     code, out, err = main(capsys, "check", built / "UnicyclePlant.fmu", bad1, bad2, missing)
-    assert code == 3, out
+    assert code == 1, out  # one or more FMUs with problems; how many is stderr's line
     assert f"{built / 'UnicyclePlant.fmu'}: OK" in out and f"{missing}: no such file or folder" in out
     assert err.strip() == "3 of 4 FMU(s) with problems"
 

@@ -11,8 +11,8 @@ the options come in a random order, sometimes as ``--opt=value``.  Explicit exam
 For every example (``run_example``):
 
 * the exit status is 0, 1, 2 or 3 for ``design``, ``build`` and ``run`` (``orchestrator/cli.py``: 0 ok, 1 a failure,
-  2 the user's input, 3 a violated constraint; argparse's usage errors are 2 as well); ``check`` exits with the
-  number of problems it reports, its documented contract (README, cli.py; see ``_check_check``);
+  2 the user's input, 3 a violated constraint; argparse's usage errors are 2 as well); ``check`` exits 1 when it
+  reports problems, its documented contract (``orchestrator.check``, cli.py; see ``_check_check``);
 * no exception escapes ``main`` and stderr never holds a traceback; a refusal or failure (1 or 2) is exactly one
   ``unicycle-cosim: error: ...`` line, the last (progress bars aside; argparse: its ``usage:`` lines and
   ``unicycle-cosim ...: error: ...``); a violation (3) is reported as ``unicycle-cosim: constraint violated: ...``;
@@ -491,15 +491,15 @@ def _check_stderr(state: str, code, err: str) -> None:
 
 def _check_check(argv, code, stdout: str, err: str) -> None:
     """``check``: every path given gets its verdict on stdout (lines ``PATH: ...``, exactly ``PATH: OK`` when it
-    passed), also after a malformed FMU; the exit status is 0 exactly when every FMU passed, else at least the number
-    of FMUs with problems (README: "exit status = number of problems"); no error line (a crash of the check)."""
+    passed), also after a malformed FMU; the exit status is 0 exactly when every FMU passed, else 1 (one or more FMUs
+    with problems: ``orchestrator.check``); no error line (a crash of the check)."""
     lines = stdout.splitlines()
     failed = 0
     for path in argv[1:]:
         verdict = [ln for ln in lines if ln.startswith(f"{path}: ")]
         assert verdict, f"no verdict for {path!r}"
         failed += verdict != [f"{path}: OK"]
-    assert (code == 0) if failed == 0 else (failed <= code <= 255), f"check exit {code}, {failed} FMU(s) with problems"
+    assert code == (0 if failed == 0 else 1), f"check exit {code}, {failed} FMU(s) with problems"
     assert not any(ln.startswith("unicycle-cosim: error: ") for ln in _visible_lines(err)), "the check crashed"
 
 
@@ -715,7 +715,7 @@ def test_build_fuzz(tmp_path, capsys, fake_builds):
 
 def test_check_fuzz(tmp_path, capsys, product_fmu_dir):
     """``check`` on random paths (missing, folders, a text file named x.fmu, zips that are not FMUs, one with a
-    malformed modelDescription.xml, one with an incomplete one): exit status = number of problems reported, a verdict
+    malformed modelDescription.xml, one with an incomplete one): exit status 1 when problems are reported, a verdict
     for every path, nothing written; one explicit example checks a product FMU (exit 0)."""
     @settings(max_examples=45 * FUZZ_SCALE, **FUZZ)
     @given(check_case())

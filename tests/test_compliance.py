@@ -1,4 +1,4 @@
-"""``unicycle-cosim check`` (``orchestrator.compliance``) on the product FMUs and on hostile inputs.
+"""``unicycle-cosim check`` (``orchestrator.check``) on the product FMUs and on hostile inputs.
 
 Every hostile input is built in a temporary folder: each gives exactly one line naming the file and the problem
 in words, the temporary folder of the check is removed, and the FMUs given after it are still checked.
@@ -16,8 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator import compliance
-from orchestrator.compliance import check_fmus
+from orchestrator.check import EXIT_PROBLEMS, EXIT_REPORT_UNWRITTEN, compliance
+from orchestrator.check.compliance import check_fmus
 
 PLANT = "UnicyclePlant"
 BINARY = f"binaries/linux64/{PLANT}.so"
@@ -363,7 +363,7 @@ def test_a_plain_pythonfmu_fmu_and_a_broken_one_as_a_matrix_and_junit(capsys, pl
     report = tmp_path / "report.xml"
     code = main(["check", str(plain["gain"]), str(plain["broken"]), "--hosts", "--junit", str(report)])
     out, err = capsys.readouterr()
-    assert code == 2 and err == "2 of 2 FMU(s) with problems\n"
+    assert code == EXIT_PROBLEMS and err == "2 of 2 FMU(s) with problems\n"
     matrix = cells(out)
     checks = compliance.CHECKS + compliance.HOST_CHECKS
     assert len(matrix) == 2 * len(checks)
@@ -420,3 +420,23 @@ def test_junit_never_replaces_a_file_it_did_not_write(capsys, good, tmp_path):
     for _ in range(2):  # its own report is replaced
         assert main(["check", str(good[0]), "--junit", str(ours)]) == 0
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+
+# ----------------------------------------------------------------------------------------------- exit status
+def test_two_fmus_with_problems_and_a_refused_junit_file_exit_differently(capsys, tmp_path, scratch):
+    """Issue 18: exit 2 meant both "two FMUs with problems" and "a refused --junit file".  Now FMUs with problems,
+    however many, are 1 (their number on stderr) and a refused JUnit file is 2, every command's user error; the
+    other statuses of ``orchestrator.check`` are apart from both."""
+    from orchestrator.cli import EXIT_OK, EXIT_USAGE, STOP_SIGNALS, main
+
+    missing = [tmp_path / "a.fmu", tmp_path / "b.fmu"]
+    for count in (1, 2):
+        assert main(["check", *map(str, missing[:count])]) == EXIT_PROBLEMS == 1
+        assert capsys.readouterr().err == f"{count} of {count} FMU(s) with problems\n"
+    mine = tmp_path / "mine.xml"
+    mine.write_text("<notes>keep</notes>\n")
+    assert main(["check", *map(str, missing), "--junit", str(mine)]) == EXIT_USAGE == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.startswith("unicycle-cosim: error: --junit ")
+    statuses = [EXIT_OK, EXIT_PROBLEMS, EXIT_USAGE, EXIT_REPORT_UNWRITTEN, *(128 + s for s in STOP_SIGNALS)]
+    assert len(set(statuses)) == len(statuses)

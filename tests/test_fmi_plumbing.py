@@ -17,7 +17,7 @@ from fmpy import read_model_description
 from fmpy.fmi2 import FMU2Slave, fmi2Real, fmi2ValueReference
 from fmpy.validation import validate_fmu
 
-from orchestrator.hosts import empty_environment
+from orchestrator.check.hosts import empty_environment
 from fmu_src.fmi import build
 from fmu_src.fmi.model_description import validate_xsd
 

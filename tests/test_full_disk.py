@@ -5,7 +5,7 @@ a traceback, and leave nothing behind.
 Each case runs twice: on a real full file system (a 1 MiB tmpfs mounted in the test's folder and filled up; skipped
 only where no file system can be mounted, e.g. without root) and with the write call made to fail with ``ENOSPC``
 (always).  Exit status: 1 for ``design``, ``run`` and ``build`` (a failure, not the user's input);
-``EXIT_REPORT_UNWRITTEN`` (125) for ``check``, whose small exit statuses count FMUs with problems.
+``EXIT_REPORT_UNWRITTEN`` (125) for ``check``, whose 1 means FMUs with problems (``orchestrator.check``).
 """
 
 from __future__ import annotations
@@ -103,7 +103,7 @@ def test_a_full_disk_is_one_line_naming_the_output(full, capsys, command, where,
 
 
 def test_check_junit_on_a_full_disk(full, capsys, tmp_path):
-    """The checks run (their lines printed), the report cannot be written: 125, not a count of FMUs."""
+    """The checks run (their lines printed), the report cannot be written: 125, not 1 (FMUs with problems)."""
     folder, inject = full
     inject(ElementTree.ElementTree, "write")
     bad = tmp_path / "bad.fmu"
@@ -133,7 +133,7 @@ def unwritable(request, mounted, tmp_path, monkeypatch):
 
 
 def test_check_junit_where_no_file_can_be_created_is_refused_before_the_checks(unwritable, capsys, monkeypatch):
-    from orchestrator import compliance
+    from orchestrator.check import compliance
 
     def forbidden(*args, **kwargs):
         raise AssertionError("the checks ran before the JUnit file was refused")

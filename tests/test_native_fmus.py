@@ -42,9 +42,9 @@ from test_product_fmus import (  # noqa: F401 - the generic tests, collected her
     test_two_instances_are_independent)
 
 import plant_model
-from orchestrator.hosts import empty_environment
+from orchestrator.check.hosts import empty_environment
 from fmu_src.reference import reference_from_dict
-from orchestrator.compliance import check_fmu
+from orchestrator.check.compliance import check_fmu
 
 DT = 1e-3
 OK, ERROR = 0, 3

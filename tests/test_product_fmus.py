@@ -23,7 +23,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2Boolean, fmi2Integer, fmi2Real, fmi2String
                        fmi2ValueReference)
 from fmpy.validation import validate_fmu
 
-from orchestrator.hosts import empty_environment
+from orchestrator.check.hosts import empty_environment
 from fmu_src.design import Design
 from fmu_src.fmi.model_description import validate_xsd
 from fmu_src.fmi.package import build_all

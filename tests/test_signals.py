@@ -227,7 +227,7 @@ def test_a_signal_during_check_hosts_is_one_line(work, product_fmu_dir, sig, to_
                             env=dict(os.environ, TMPDIR=str(tmpdir)), stdin=subprocess.DEVNULL,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
     deadline = time.monotonic() + PATIENCE
-    while not (runs := [c for c in procs.children(proc.pid) if "orchestrator.compliance_runs" in procs.cmdline(c)]):
+    while not (runs := [c for c in procs.children(proc.pid) if "orchestrator.check.runs" in procs.cmdline(c)]):
         assert proc.poll() is None, f"check ended (exit {proc.returncode}) first:\n{proc.stderr.read()}"
         assert time.monotonic() < deadline, "check did not start its child process"
         time.sleep(0.02)

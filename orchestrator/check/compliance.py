@@ -18,11 +18,12 @@ silent).  ``check_matrix`` returns them; ``check_fmu`` the problems alone, one l
 ``fmpy validation``
     fmpy's ``validate_fmu`` (names, model structure, start values); not run when the XSD fails;
 ``short run``, ``state round trip``, ``reset``, ``bad-input refusal``
-    run with fmpy in one child process (``orchestrator.compliance_runs``, which describes them) working in the
+    run with fmpy in one child process (``orchestrator.check.runs``, which describes them) working in the
     temporary folder, so that a binary that crashes, exits or hangs (``RUN_TIMEOUT`` for them all) takes only that
     process down: the check it interrupted fails with the reason, the later ones are skipped;
 ``C host`` (``hosts``)
-    ``check_host.c`` (shipped with this package), compiled with the system's C compiler, loads the FMU with
+    ``check_host.c`` (shipped with this package, with the host helper ``fmi_host.c``), compiled with the
+    system's C compiler, loads the FMU with
     dlopen in a process started with an empty environment (``env -i PATH=/usr/bin:/bin`` and the CPU-feature
     settings of this machine, ``hosts.empty_environment``), runs the short run's
     10 steps and must give the short run's outputs (relative 1e-12);
@@ -43,13 +44,16 @@ import sys
 import tempfile
 import zipfile
 import zlib
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import fmpy
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 from lxml import etree
+
+from .hosts import c_host, libcosim
+from .outcome import FAIL, PASS, SKIP, Outcome, Report, one_line, printable
+from .report import table
 
 #: The largest ``modelDescription.xml`` read [bytes].
 MAX_DESCRIPTION = 8 * 2**20
@@ -63,7 +67,6 @@ CHECKS = ("FMU file", "FMI 2.0 XSD", "fmpy validation", "short run", "state roun
 #: The checks ``--hosts`` adds.
 HOST_CHECKS = ("C host", "libcosimpy")
 RUN_CHECKS = CHECKS[3:]
-PASS, FAIL, SKIP = "pass", "FAIL", "skip"
 #: What zipfile raises on a damaged archive or an entry it cannot decompress (or on a failed write).
 _ZIP_ERRORS = (OSError, EOFError, RuntimeError, NotImplementedError, zipfile.BadZipFile, zlib.error)
 
@@ -72,31 +75,9 @@ class _Stop(Exception):
     """A problem of the FMU file that ends its check; its message is the line reported."""
 
 
-@dataclass
-class Outcome:
-    """One check of one FMU: ``PASS`` (``messages``: notes, if any), ``FAIL`` (``messages``: the problems, one line
-    each) or ``SKIP`` (``messages``: the reason)."""
-
-    status: str
-    messages: list = field(default_factory=list)
-
-
-@dataclass
-class Report:
-    """The checks of one FMU, {check name: Outcome} in the order of ``CHECKS`` (+ ``HOST_CHECKS``)."""
-
-    path: str
-    outcomes: dict
-
-    @property
-    def problems(self) -> list[str]:
-        """Every problem, one line each, in the order of the checks."""
-        return [m for o in self.outcomes.values() if o.status == FAIL for m in o.messages]
-
-
 def check_fmus(paths, hosts: bool = False) -> list[Report]:
     """Check each FMU; print ``<path>: OK`` or one line ``<path>: <problem>`` per problem, then the matrix of
-    checks by FMU (``orchestrator.check_report.table``).
+    checks by FMU (``report.table``).
 
     Parameters
     ----------
@@ -110,14 +91,12 @@ def check_fmus(paths, hosts: bool = False) -> list[Report]:
     list of Report
         One per FMU; the number with problems is also printed on stderr when not 0.
     """
-    from .check_report import table
-
     reports = []
     for p in paths:
         report = check_matrix(p, hosts)
         reports.append(report)
         for line in report.problems or ["OK"]:
-            print(f"{_printable(str(p))}: {line}")
+            print(f"{printable(str(p))}: {line}")
     print()
     print(table(reports))
     failed = sum(bool(r.problems) for r in reports)
@@ -141,12 +120,12 @@ def check_matrix(path: str | Path, hosts: bool = False) -> Report:
             _check(Path(path), Path(scratch), names, outcomes)
     except Exception as exc:
         at = next((n for n in names if n not in outcomes), names[-1])
-        outcomes[at] = Outcome(FAIL, [_one_line(f"the check itself failed ({type(exc).__name__}: {exc}); "
+        outcomes[at] = Outcome(FAIL, [one_line(f"the check itself failed ({type(exc).__name__}: {exc}); "
                                                 "please report this")])
     for n in names:
         outcomes.setdefault(n, Outcome(SKIP, ["not run: the check of this FMU stopped earlier"]))
     for o in outcomes.values():
-        o.messages = [_one_line(m) for m in o.messages]
+        o.messages = [one_line(m) for m in o.messages]
     return Report(str(path), {n: outcomes[n] for n in names})
 
 
@@ -185,12 +164,10 @@ def _check(path: Path, scratch: Path, names, outcomes: dict) -> None:
         return _skip_rest(names, outcomes, "not run: the FMU cannot be run as a co-simulation FMU")
     outputs = _run(fmu_dir, scratch, outcomes)
     if "C host" in names or "libcosimpy" in names:
-        from .hosts import c_host, libcosim
-
         if outputs is None:
             return _skip_rest(names, outcomes, "not run: the short run in fmpy failed, nothing to compare with")
-        outcomes["C host"] = c_host(fmu_dir, md, outputs, scratch)
-        outcomes["libcosimpy"] = libcosim(fmu_dir, path, outputs, scratch)
+        outcomes["C host"] = c_host(fmu_dir, md, outputs, scratch, RUN_TIMEOUT)
+        outcomes["libcosimpy"] = libcosim(fmu_dir, outputs, scratch, RUN_TIMEOUT)
 
 
 def _run(fmu_dir: Path, scratch: Path, outcomes: dict):
@@ -199,7 +176,7 @@ def _run(fmu_dir: Path, scratch: Path, outcomes: dict):
     fmu_dir, result_file = fmu_dir.resolve(), scratch.resolve() / "run-result.json"
     crash = None
     try:
-        proc = subprocess.run([sys.executable, "-m", "orchestrator.compliance_runs", str(fmu_dir), str(result_file)],
+        proc = subprocess.run([sys.executable, "-m", "orchestrator.check.runs", str(fmu_dir), str(result_file)],
                               cwd=scratch, capture_output=True, timeout=RUN_TIMEOUT)
     except subprocess.TimeoutExpired:
         proc, crash = None, "timeout"
@@ -350,12 +327,3 @@ def _fmi2_schema():
     from fmu_src.fmi.model_description import xsd_path
 
     return xmlschema.XMLSchema(str(xsd_path()))
-
-
-def _printable(text: str) -> str:
-    """``text`` with unprintable characters (line breaks, undecodable bytes of file names) escaped."""
-    return "".join(c if c.isprintable() else c.encode("unicode_escape", "backslashreplace").decode() for c in text)
-
-
-def _one_line(text: str) -> str:
-    return _printable(" ".join(text.split()))

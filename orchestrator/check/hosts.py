@@ -1,9 +1,13 @@
 """The host checks of ``unicycle-cosim check --hosts``: the FMU in a C host and in libcosim must give the outputs
-of the fmpy short run (``orchestrator.compliance_runs``: 10 steps of 1 ms from t = 0, inputs at their start
-values)."""
+of the fmpy short run (``orchestrator.check.runs``: 10 steps of 1 ms from t = 0, inputs at their start values).
+
+The C host ``check_host.c`` is built on the host helper ``fmi_host.c`` / ``fmi_host.h`` beside it (loading an
+extracted FMU, its functions, the callbacks, the checked calls), which the C hosts of the tests and benchmarks
+share: ``compile_command`` is how every one of them is compiled."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
 import os
@@ -14,15 +18,29 @@ import sys
 import zipfile
 from pathlib import Path
 
-from . import compliance
-from .compliance import FAIL, PASS, SKIP, Outcome
+from .outcome import FAIL, PASS, SKIP, Outcome
 
 STEPS, STEP = 10, 1e-3
-SOURCE = Path(__file__).resolve().parent / "check_host.c"
+HERE = Path(__file__).resolve().parent
+#: the C host of the check
+SOURCE = HERE / "check_host.c"
+#: the helper every C host is compiled with (``compile_command``); its header ``fmi_host.h`` is in the same folder
+HELPER = HERE / "fmi_host.c"
 #: what a host started with an empty environment keeps: the settings that choose which CPU features this machine's
 #: libm (glibc's tunables), numpy and OpenBLAS use, so that the host computes as the process comparing with it does
 #: (a dropped ``GLIBC_TUNABLES`` is another libm variant: another machine), not the user's session
 CPU_FEATURE_VARIABLES = ("GLIBC_TUNABLES", "NPY_DISABLE_CPU_FEATURES", "OPENBLAS_CORETYPE")
+
+
+def compiler() -> str | None:
+    """The C compiler of the hosts, ``$CC`` or ``cc`` found on ``PATH``; None when there is none."""
+    return shutil.which(os.environ.get("CC") or "cc")
+
+
+def compile_command(cc: str, source: str | os.PathLike, exe: str | os.PathLike) -> list[str]:
+    """The command that compiles the C host ``source`` with the helper (``HELPER``) into ``exe``, warning-free
+    under ``-Wall -Wextra`` (a host whose compiler prints anything has a defect to fix)."""
+    return [cc, "-O2", "-Wall", "-Wextra", f"-I{HERE}", "-o", str(exe), str(source), str(HELPER), "-ldl"]
 
 
 def empty_environment() -> list[str]:
@@ -80,22 +98,23 @@ def _ended(host: str, proc: subprocess.CompletedProcess) -> str:
     return f"{host}: ended with exit status {proc.returncode}{': ' if said else ''}{''.join(said)}"
 
 
-def c_host(fmu_dir: Path, md, expected: dict, scratch: Path) -> Outcome:
-    """The FMU in ``check_host.c`` (module docstring of ``orchestrator.compliance``)."""
-    cc = shutil.which(os.environ.get("CC") or "cc")
+def c_host(fmu_dir: Path, md, expected: dict, scratch: Path, timeout: float) -> Outcome:
+    """The FMU in ``check_host.c`` (module docstring of ``orchestrator.check.compliance``), stopped after
+    ``timeout`` seconds."""
+    cc = compiler()
     if cc is None:
         return Outcome(SKIP, ["not run: no C compiler (cc, or $CC) to build the C host"])
     exe = scratch / "check_host"
-    proc = subprocess.run([cc, "-O2", "-Wall", "-Wextra", "-o", str(exe), str(SOURCE), "-ldl"], capture_output=True)
+    proc = subprocess.run(compile_command(cc, SOURCE, exe), capture_output=True)
     if proc.returncode:
         return Outcome(SKIP, [f"not run: the C host did not compile: {proc.stderr.decode(errors='replace')}"])
     outputs = [v for v in md.modelVariables if v.causality == "output" and v.type in _TYPE]
     args = [f"{_TYPE[v.type]}:{v.valueReference}" for v in outputs]
     try:
         proc = subprocess.run([*empty_environment(), str(exe), str(fmu_dir.resolve()), str(STEPS), repr(STEP), *args],
-                              capture_output=True, timeout=compliance.RUN_TIMEOUT, cwd=scratch)
+                              capture_output=True, timeout=timeout, cwd=scratch)
     except subprocess.TimeoutExpired:
-        return Outcome(FAIL, [f"C host: did not end within {compliance.RUN_TIMEOUT:g} s and was stopped"])
+        return Outcome(FAIL, [f"C host: did not end within {timeout:g} s and was stopped"])
     lines = proc.stdout.decode(errors="replace").splitlines()
     if proc.returncode or "DONE" not in lines:
         return Outcome(FAIL, [_ended("C host", proc).replace(f"{fmu_dir.resolve()}/", "")])
@@ -103,10 +122,8 @@ def c_host(fmu_dir: Path, md, expected: dict, scratch: Path) -> Outcome:
     return _compare("C host", {v.name: float(x) for v, x in zip(outputs, values)}, expected, 1e-12)
 
 
-def libcosim(fmu_dir: Path, given: Path, expected: dict, scratch: Path) -> Outcome:
-    """The FMU in libcosim (libcosimpy), in a child process."""
-    import importlib.util
-
+def libcosim(fmu_dir: Path, expected: dict, scratch: Path, timeout: float) -> Outcome:
+    """The FMU in libcosim (libcosimpy), in a child process stopped after ``timeout`` seconds."""
     if importlib.util.find_spec("libcosimpy") is None:
         return Outcome(SKIP, ["not run: libcosimpy is not installed"])
     archive = scratch / "for-libcosim.fmu"  # libcosim loads archives: the unpacked parts, zipped again
@@ -118,9 +135,9 @@ def libcosim(fmu_dir: Path, given: Path, expected: dict, scratch: Path) -> Outco
     result = scratch / "libcosim.json"
     try:
         proc = subprocess.run([sys.executable, "-c", _LIBCOSIM, str(archive), str(result), str(STEPS), repr(STEP)],
-                              capture_output=True, timeout=compliance.RUN_TIMEOUT, cwd=scratch)
+                              capture_output=True, timeout=timeout, cwd=scratch)
     except subprocess.TimeoutExpired:
-        return Outcome(FAIL, [f"libcosimpy: did not end within {compliance.RUN_TIMEOUT:g} s and was stopped"])
+        return Outcome(FAIL, [f"libcosimpy: did not end within {timeout:g} s and was stopped"])
     if proc.returncode or not result.is_file():
         return Outcome(FAIL, [_ended("libcosimpy", proc)])
     # libcosim's time is integer nanoseconds, converted to seconds its own way: equal to rounding

@@ -9,7 +9,7 @@ from xml.etree import ElementTree
 
 from fmu_src.outputs import Staged
 
-from .compliance import FAIL, SKIP, _printable
+from .outcome import FAIL, SKIP, printable
 
 #: the name of the test suite; a JUnit file whose suite has another name was not written by this tool
 SUITE = "unicycle-cosim check"
@@ -26,7 +26,7 @@ def table(reports) -> str:
         return ""
     checks = list(reports[0].outcomes)
     rows = [["FMU", *checks]]
-    rows += [[_printable(Path(r.path).name or r.path), *(o.status for o in r.outcomes.values())] for r in reports]
+    rows += [[printable(Path(r.path).name or r.path), *(o.status for o in r.outcomes.values())] for r in reports]
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
     return "\n".join("  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in rows)
 

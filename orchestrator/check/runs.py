@@ -1,8 +1,8 @@
-"""The run checks of ``unicycle-cosim check``, in a child process: ``python -m orchestrator.compliance_runs FMU_DIR
+"""The run checks of ``unicycle-cosim check``, in a child process: ``python -m orchestrator.check.runs FMU_DIR
 RESULT_JSON``.
 
-The parent (``orchestrator.compliance``) runs this module in a child process working in a temporary folder, so that
-an FMU that crashes, exits or hangs takes only the child down.  Each check below runs in turn on the extracted
+The parent (``orchestrator.check.compliance``) runs this module in a child process working in a temporary folder, so
+that an FMU that crashes, exits or hangs takes only the child down.  Each check below runs in turn on the extracted
 FMU ``FMU_DIR`` with fmpy, at a 1 ms step from t = 0, the inputs left at their start values:
 
 ``short run``
