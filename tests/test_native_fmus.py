@@ -286,7 +286,7 @@ def fnv1a(data: bytes) -> int:
 
 
 def reframe(blob: bytes) -> bytes:
-    """``blob`` with its payload length and checksum recomputed from the layout of fmi2_layer.c's comment."""
+    """``blob`` with its payload length and checksum recomputed from the layout of fmi2_state.h's comment."""
     head = bytearray(blob[:HEADER])
     struct.pack_into("<Q", head, 84, len(blob) - HEADER)
     struct.pack_into("<Q", head, CHECKSUM_AT, fnv1a(bytes(head[:CHECKSUM_AT]) + blob[HEADER:]))

@@ -13,6 +13,9 @@
  *   SHIM_STATUS_CELL_VR   hidden String, read-only: address of the instance's own status cell
  *   SHIM_HIDDEN_VR_MIN    value references from here up are refused in every call a host makes
  *   SHIM_MAX_STATE_BYTES  largest serialized FMU state accepted
+ *
+ * and with fmi2_guard.c, the checks the native FMUs make too (UTF-8, the resource URI, the lists of the instances
+ * and FMU states this binary gave out).
  */
 #define _GNU_SOURCE
 #define PY_SSIZE_T_CLEAN
@@ -24,8 +27,8 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/stat.h>
 
+#include "fmi2_guard.h"
 #include "shim_config.h"
 
 #define EXPORT __attribute__((visibility("default")))
@@ -191,24 +194,14 @@ typedef struct shim_env {
     int debug;
     /* The Python instance's own status cell (memory it owns), or NULL: then the status is asked by a call. */
     volatile int *cell;
-    struct shim_env *next;
 } shim_env;
-static shim_env *envs = NULL;
-static pthread_mutex_t envs_lock = PTHREAD_MUTEX_INITIALIZER;
+/* Every instance this binary gave out, with its shim_env; any other pointer a host passes is refused. */
+static Fmi2gHandles envs = FMI2G_HANDLES_INIT;
 
+/* The instance's shim_env (taken out of the list with `unlink`), or NULL if c is not a live instance. */
 static shim_env *find_env(fmi2Component c, int unlink) {
-    shim_env **p, *found = NULL;
-    if (c == NULL || load_state <= 0) return NULL;
-    pthread_mutex_lock(&envs_lock);
-    for (p = &envs; *p; p = &(*p)->next) {
-        if ((*p)->component == c) {
-            found = *p;
-            if (unlink) *p = found->next;
-            break;
-        }
-    }
-    pthread_mutex_unlock(&envs_lock);
-    return found;
+    if (load_state <= 0) return NULL;
+    return (shim_env *)(unlink ? fmi2g_handle_remove(&envs, c) : fmi2g_handle_owner(&envs, c));
 }
 
 /* Log an error of the shim's own to the host. */
@@ -274,56 +267,10 @@ static void release(shim_env *env) {
 /* ------------------------------------------------------------------ FMU states */
 /* Every state handle this binary gave out (fmi2GetFMUstate, fmi2DeSerializeFMUstate), with the instance that
    made it; a handle not in the list (never given, freed, of another FMU, of a freed instance) is refused. */
-typedef struct state_entry {
-    fmi2FMUstate state;
-    fmi2Component owner;
-    struct state_entry *next;
-} state_entry;
-static state_entry *states = NULL;
-static pthread_mutex_t states_lock = PTHREAD_MUTEX_INITIALIZER;
-
-static int state_add(fmi2FMUstate s, fmi2Component owner) {
-    state_entry *e = (state_entry *)malloc(sizeof *e);
-    if (!e) return -1;
-    e->state = s;
-    e->owner = owner;
-    pthread_mutex_lock(&states_lock);
-    e->next = states;
-    states = e;
-    pthread_mutex_unlock(&states_lock);
-    return 0;
-}
-
-static int state_known(fmi2FMUstate s) {
-    state_entry *e;
-    int found = 0;
-    if (s == NULL) return 0;
-    pthread_mutex_lock(&states_lock);
-    for (e = states; e; e = e->next) if (e->state == s) { found = 1; break; }
-    pthread_mutex_unlock(&states_lock);
-    return found;
-}
-
-/* Unlink s (any owner) or, with s == NULL, one state of owner; return what was unlinked or NULL. */
-static fmi2FMUstate state_take(fmi2FMUstate s, fmi2Component owner) {
-    state_entry **p, *e;
-    fmi2FMUstate found = NULL;
-    pthread_mutex_lock(&states_lock);
-    for (p = &states; *p; p = &(*p)->next) {
-        if (s != NULL ? (*p)->state == s : (*p)->owner == owner) {
-            e = *p;
-            *p = e->next;
-            found = e->state;
-            free(e);
-            break;
-        }
-    }
-    pthread_mutex_unlock(&states_lock);
-    return found;
-}
+static Fmi2gHandles states = FMI2G_HANDLES_INIT;
 
 static int unknown_state(shim_env *env, const char *fn, fmi2FMUstate s) {
-    if (state_known(s)) return 0;
+    if (fmi2g_handle_owner(&states, s) != NULL) return 0;
     shim_error(env, "%s: unknown FMU state %p (not made by fmi2GetFMUstate or fmi2DeSerializeFMUstate of this FMU, "
                "or already freed)", fn, s);
     return 1;
@@ -352,27 +299,9 @@ static int bad_references(shim_env *env, const char *fn, const fmi2ValueReferenc
     return 0;
 }
 
-/* Whether the NUL-terminated s is valid UTF-8 (no overlong forms, no surrogates, nothing above U+10FFFF). */
-static int valid_utf8(const unsigned char *s) {
-    while (*s) {
-        unsigned char b = *s;
-        int n;
-        unsigned int cp;
-        if (b < 0x80) { s++; continue; }
-        if ((b & 0xE0) == 0xC0) { n = 1; cp = b & 0x1F; }
-        else if ((b & 0xF0) == 0xE0) { n = 2; cp = b & 0x0F; }
-        else if ((b & 0xF8) == 0xF0) { n = 3; cp = b & 0x07; }
-        else return 0;
-        for (int k = 1; k <= n; k++) {
-            if ((s[k] & 0xC0) != 0x80) return 0;
-            cp = (cp << 6) | (s[k] & 0x3F);
-        }
-        if ((n == 1 && cp < 0x80) || (n == 2 && cp < 0x800) || (n == 3 && cp < 0x10000) || cp > 0x10FFFF ||
-            (cp >= 0xD800 && cp <= 0xDFFF))
-            return 0;
-        s += n + 1;
-    }
-    return 1;
+/* Whether the NUL-terminated s is valid UTF-8. */
+static int valid_text(const char *s) {
+    return fmi2g_valid_utf8((const unsigned char *)s, strlen(s));
 }
 
 static int bad_strings(shim_env *env, const fmi2ValueReference vr[], size_t nvr, const fmi2String v[]) {
@@ -382,7 +311,7 @@ static int bad_strings(shim_env *env, const fmi2ValueReference vr[], size_t nvr,
             shim_error(env, "fmi2SetString: the value for reference %u is NULL", vr[i]);
             return 1;
         }
-        if (!valid_utf8((const unsigned char *)v[i])) {
+        if (!valid_text(v[i])) {
             shim_error(env, "fmi2SetString: the value for reference %u is not valid UTF-8", vr[i]);
             return 1;
         }
@@ -390,49 +319,20 @@ static int bad_strings(shim_env *env, const fmi2ValueReference vr[], size_t nvr,
     return 0;
 }
 
-static int hex_digit(char c) {
-    if (c >= '0' && c <= '9') return c - '0';
-    if (c >= 'a' && c <= 'f') return c - 'a' + 10;
-    if (c >= 'A' && c <= 'F') return c - 'A' + 10;
-    return -1;
-}
-
 /* fmuResourceLocation as pythonfmu 0.7.0 can read it.  pythonfmu strips "file://" and decodes only "%20", so a
    URI with other escapes (a host that encodes '@', '%', '+' or non-ASCII letters, as fmpy does) would name a
    folder that does not exist, and pythonfmu crashes on it.  Decode the URI here, check that the folder exists,
    and hand pythonfmu "file://" + the path with spaces as "%20".  Returns NULL (and why) if that is impossible. */
 static const char *resource_uri(const char *location, char *out, size_t size, const char **why) {
-    char path[4096];
-    size_t n = 0, used;
-    const char *p = location;
-    struct stat st;
-    if (strncmp(p, "file://localhost/", 17) == 0) p += 16;
-    else if (strncmp(p, "file:///", 8) == 0) p += 7;
-    else if (strncmp(p, "file:/", 6) == 0 && p[6] != '/') p += 5;
-    else { *why = "fmuResourceLocation must be a file URI (file:///...)"; return NULL; }
-    for (; *p; p++) {
-        char c = *p;
-        if (c == '%') {
-            int hi = hex_digit(p[1]), lo = hi < 0 ? -1 : hex_digit(p[2]);
-            if (lo < 0 || (hi == 0 && lo == 0)) {
-                *why = "fmuResourceLocation has an invalid %-escape";
-                return NULL;
-            }
-            c = (char)(hi * 16 + lo);
-            p += 2;
-        }
-        if (n + 1 >= sizeof path) { *why = "fmuResourceLocation is too long"; return NULL; }
-        path[n++] = c;
-    }
-    path[n] = '\0';
+    char path[FMI2G_PATH_BYTES];
+    size_t used;
+    const char *p;
+    if ((*why = fmi2g_resource_path(location, path)) != NULL) return NULL;
     if (strstr(path, "%20") != NULL) {
         *why = "the FMU's folder name contains \"%20\", which pythonfmu would read as a space: move it elsewhere";
         return NULL;
     }
-    if (stat(path, &st) != 0 || !S_ISDIR(st.st_mode)) {
-        *why = "fmuResourceLocation does not name an existing folder (the FMU's resources)";
-        return NULL;
-    }
+    if ((*why = fmi2g_folder_problem(path)) != NULL) return NULL;
     used = (size_t)snprintf(out, size, "file://");
     for (p = path; *p; p++) {
         const char *piece = *p == ' ' ? "%20" : NULL;
@@ -457,12 +357,12 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
     shim_env *env;
     if (!cb || !cb->logger) return NULL; /* a logger is mandatory in FMI 2.0 */
     if (!name || !name[0]) why = "instanceName must be a non-empty string";
-    else if (!valid_utf8((const unsigned char *)name)) why = "instanceName must be valid UTF-8";
+    else if (!valid_text(name)) why = "instanceName must be valid UTF-8";
     else if (!cb->allocateMemory || !cb->freeMemory) why = "allocateMemory and freeMemory callbacks are required";
     else if (type != fmi2CoSimulation) why = "this FMU supports fmi2CoSimulation only";
     else if (!guid || strcmp(guid, SHIM_GUID) != 0) why = "GUID does not match modelDescription.xml (" SHIM_GUID ")";
     else if (!resources || !resources[0]) why = "fmuResourceLocation is required";
-    else if (!valid_utf8((const unsigned char *)resources)) why = "fmuResourceLocation must be valid UTF-8";
+    else if (!valid_text(resources)) why = "fmuResourceLocation must be valid UTF-8";
     else if (!resource_uri(resources, location, sizeof location, &why)) {}
     else if (load_inner() != 0) why = load_error;
     if (why) {
@@ -489,10 +389,13 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String 
     if (!c) { free(env); return NULL; }
     env->component = c;
     attach_cell(env);
-    pthread_mutex_lock(&envs_lock);
-    env->next = envs;
-    envs = env;
-    pthread_mutex_unlock(&envs_lock);
+    if (fmi2g_handle_add(&envs, c, env) != 0) {
+        shim_error(env, "fmi2Instantiate: out of memory");
+        release(env);
+        inner.fmi2FreeInstance(c);
+        free(env);
+        return NULL;
+    }
     return c;
 }
 
@@ -500,7 +403,7 @@ EXPORT void fmi2FreeInstance(fmi2Component c) {
     shim_env *env = find_env(c, 1);
     fmi2FMUstate s;
     if (env == NULL) return; /* not an instance of this FMU, or freed already */
-    while ((s = state_take(NULL, c)) != NULL) inner.fmi2FreeFMUstate(c, &s);
+    while ((s = fmi2g_handle_remove_owned(&states, c)) != NULL) inner.fmi2FreeFMUstate(c, &s);
     release(env);
     inner.fmi2FreeInstance(c);
     free(env);
@@ -592,12 +495,12 @@ EXPORT fmi2Status fmi2GetFMUstate(C, fmi2FMUstate *s) {
     if (env == NULL) return fmi2Error;
     if (null_argument(env, "fmi2GetFMUstate", s, "the state pointer")) return fmi2Error;
     st = merge_env(env, inner.fmi2GetFMUstate(c, &fresh));
-    if (st > fmi2Warning || fresh == NULL || state_add(fresh, c) != 0) {
+    if (st > fmi2Warning || fresh == NULL || fmi2g_handle_add(&states, fresh, c) != 0) {
         if (fresh != NULL) inner.fmi2FreeFMUstate(c, &fresh);
         return st > fmi2Warning ? st : fmi2Error;
     }
     old = *s;
-    if (old != NULL && state_take(old, NULL) != NULL) inner.fmi2FreeFMUstate(c, &old); /* replaced: drop it */
+    if (old != NULL && fmi2g_handle_remove(&states, old) != NULL) inner.fmi2FreeFMUstate(c, &old); /* replaced */
     *s = fresh;
     return st;
 }
@@ -616,7 +519,8 @@ EXPORT fmi2Status fmi2FreeFMUstate(C, fmi2FMUstate *s) {
     if (null_argument(env, "fmi2FreeFMUstate", s, "the state pointer")) return fmi2Error;
     if (*s == NULL) return fmi2OK; /* the standard: a NULL state is ignored */
     if (unknown_state(env, "fmi2FreeFMUstate", *s)) return fmi2Error;
-    taken = state_take(*s, NULL);
+    taken = *s;
+    fmi2g_handle_remove(&states, taken);
     *s = NULL;
     return merge_env(env, inner.fmi2FreeFMUstate(c, &taken));
 }
@@ -660,7 +564,7 @@ EXPORT fmi2Status fmi2DeSerializeFMUstate(C, const fmi2Byte b[], size_t n, fmi2F
         return fmi2Error;
     }
     st = merge(c, inner.fmi2DeSerializeFMUstate(c, n > 0 ? b : "", n, &fresh));
-    if (st > fmi2Warning || fresh == NULL || state_add(fresh, c) != 0) {
+    if (st > fmi2Warning || fresh == NULL || fmi2g_handle_add(&states, fresh, c) != 0) {
         if (fresh != NULL) inner.fmi2FreeFMUstate(c, &fresh);
         return st > fmi2Warning ? st : fmi2Error;
     }

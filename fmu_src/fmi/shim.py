@@ -48,8 +48,10 @@ beside it as ``<id>_pythonfmu.so``.  The shim
    callbacks and the capabilities the model description does not declare
    all give ``fmi2Error`` with a message instead of reaching pythonfmu.
 
-The C source is ``shim.c`` beside this module; :func:`compile_shim` writes
-the per-FMU constants into a generated ``shim_config.h`` and compiles both.
+The C source is ``shim.c`` beside this module, with the checks both FMU
+kinds make (``fmi2_guard.c`` / ``fmi2_guard.h``, :mod:`.guard`, compiled
+into the native FMUs too); :func:`compile_shim` writes the per-FMU constants into a
+generated ``shim_config.h`` and compiles them.
 """
 from __future__ import annotations
 
@@ -61,6 +63,7 @@ import sysconfig
 import tempfile
 from pathlib import Path
 
+from .guard import GUARD_DIR, GUARD_HEADER, GUARD_SOURCE
 from .slave import CONTROL_RELEASE, CONTROL_VR, HIDDEN_VR_MIN, STATUS_CELL_VR, STATUS_VR
 from .state import HEADER_BYTES, MAX_STATE_BYTES
 
@@ -71,8 +74,8 @@ SHIM_SOURCE_FILE = Path(__file__).with_name("shim.c")
 
 
 def source_bytes() -> bytes:
-    """The shim's C source, as compiled into every FMU (part of the GUID)."""
-    return SHIM_SOURCE_FILE.read_bytes()
+    """The shim's C sources (the shim and the guard), as compiled into every FMU (part of the GUID)."""
+    return b"".join(p.read_bytes() for p in (SHIM_SOURCE_FILE, GUARD_HEADER, GUARD_SOURCE))
 
 
 def c_string(text: str) -> str:
@@ -138,7 +141,8 @@ def compile_shim(out: Path, *, inner_name: str, guid: str, libpython: str, pytho
         (Path(tmp) / "shim_config.h").write_text(config, encoding="utf-8")
         lib = ldlib[3:].rsplit(".so", 1)[0] if ldlib.startswith("lib") else ldlib
         cmd = [cc, "-shared", "-fPIC", "-O2", "-fvisibility=hidden", "-Wall", "-Wextra", "-Wno-unused-parameter",
-               "-I", tmp, "-I", include, "-o", str(out), str(SHIM_SOURCE_FILE), "-L", libdir, f"-l{lib}",
+               "-I", tmp, "-I", str(GUARD_DIR), "-I", include, "-o", str(out), str(SHIM_SOURCE_FILE),
+               str(GUARD_SOURCE), "-L", libdir, f"-l{lib}",
                f"-Wl,-rpath,{libdir}", "-Wl,-z,nodelete", "-ldl", "-lpthread"]
         proc = subprocess.run(cmd, capture_output=True, text=True)
         if proc.returncode != 0:

@@ -5,23 +5,12 @@
  * instance in its error phase, where fmi2DoStep is refused until fmi2SetFMUstate or fmi2Reset (a refused FMU state
  * leaves the instance as it was).  fmi2Reset returns to instantiated with the start values.
  *
- * FMU state.  A state handle is a blob in the serialised format, so serialising is a copy and every way back in
- * (fmi2SetFMUstate, fmi2DeSerializeFMUstate) goes through one strict check.  Layout (little-endian):
+ * FMU state: a blob in the format of fmi2_state.h (fmi2_state.c writes and checks it); applying one is all or
+ * nothing.
  *
- *     offset  size  field
- *     0       8     magic "UCNATST\0"
- *     8       4     format version (STATE_FORMAT)
- *     12      32    model identifier, NUL-padded
- *     44      40    GUID, NUL-padded
- *     84      8     payload length in bytes
- *     92      8     64-bit FNV-1a over bytes [0, 92) and the payload
- *     100     n     payload: phase, set-up flag, stop-time flag, number of variables (4 x uint32); time,
- *                   start time, stop time (3 x float64); every variable in value-reference order (Real float64,
- *                   Integer and Boolean int32, String uint32 length + bytes); the model's state (uint64 length +
- *                   bytes, length 0 unless set up)
- *
- * Handles are known by this binary (a list per instance, looked up before use); instances too (a list of live
- * instances, under a mutex): an unknown pointer is refused, never followed.
+ * Instances and state handles are known by this binary (fmi2_guard.h's lists of the handles it gave out, each
+ * state with the instance that made it, looked up before use): an unknown pointer is refused, never followed.
+ * The checks of names, strings and the resource location are fmi2_guard.c's, shared with the pythonfmu FMUs.
  */
 #define _POSIX_C_SOURCE 200809L
 #include <math.h>
@@ -30,35 +19,26 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/stat.h>
 
+#include "fmi2_guard.h"
 #include "fmi2_layer.h"
+#include "fmi2_state.h"
 
 #ifndef FMI2L_GUID
 #error "FMI2L_GUID (the GUID of modelDescription.xml, a string literal) must be defined"
 #endif
 
-#define STATE_MAGIC "UCNATST"
-#define STATE_FORMAT 1u
-#define STATE_ID_BYTES 32
-#define STATE_GUID_BYTES 40
-#define STATE_HEADER 100
-#define STATE_CHECKSUM_AT 92
-/* largest serialised state accepted (the product's states are a few kB) */
-#define MAX_STATE_BYTES ((size_t)16 * 1024 * 1024)
 #define MESSAGE_BYTES 1024
 /* relative tolerance of "the step starts where the last one ended" (as fmu_src.fmi.slave.BaseSlave) */
 #define TIME_TOLERANCE 1e-9
 
-typedef enum { PHASE_INSTANTIATED, PHASE_INITIALIZATION, PHASE_STEP, PHASE_TERMINATED, PHASE_ERROR } Phase;
-static const char *const PHASE_NAMES[] = {"instantiated", "initialization", "step", "terminated", "error"};
 static const char *const CAUSALITY_NAMES[] = {"parameter", "calculatedParameter", "input", "output", "local"};
 static const char *const TYPE_NAMES[] = {"Real", "Integer", "Boolean", "String"};
 static const char *const CATEGORIES[] = {"logStatusWarning", "logStatusDiscard", "logStatusError",
                                          "logStatusFatal", "logAll"};
 
-typedef struct StateHandle {
-    struct StateHandle *next;
+/* what a state handle points to */
+typedef struct {
     size_t size;
     unsigned char *bytes;
 } StateHandle;
@@ -70,7 +50,6 @@ typedef struct {
 } NumberValue;
 
 typedef struct Instance {
-    struct Instance *next;
     fmi2CallbackFunctions cb;
     char name[256];
     int debug;
@@ -82,7 +61,6 @@ typedef struct Instance {
     NumberValue *saved_numbers;   /* the values before a step (rollback) */
     unsigned char *self;          /* the model's run-time struct */
     unsigned char *saved_state;   /* the model's state before a step (rollback) */
-    StateHandle *states;
 } Instance;
 
 struct Fmi2lContext {
@@ -93,8 +71,9 @@ struct Fmi2lContext {
     char message[MESSAGE_BYTES];
 };
 
-static pthread_mutex_t registry_lock = PTHREAD_MUTEX_INITIALIZER;
-static Instance *registry = NULL;
+/* the live instances (each its own owner) and the state handles given out (owner: the instance that made it) */
+static Fmi2gHandles instances = FMI2G_HANDLES_INIT;
+static Fmi2gHandles states = FMI2G_HANDLES_INIT;
 
 #define MODEL fmi2l_model
 #define NVARS (MODEL.n_variables)
@@ -187,87 +166,21 @@ static const char *reason(const Fmi2lContext *ctx) {
     return ctx->message[0] ? ctx->message : "the model refused without a reason (a defect of the model)";
 }
 
-/* ------------------------------------------------------------------ registry */
+/* ------------------------------------------------------------------ instances */
 static Instance *find(fmi2Component c) {
-    Instance *e;
-    if (c == NULL) return NULL;
-    pthread_mutex_lock(&registry_lock);
-    for (e = registry; e != NULL && (void *)e != c; e = e->next) {}
-    pthread_mutex_unlock(&registry_lock);
-    return e;
-}
-
-static Instance *unregister(fmi2Component c) {
-    Instance **p, *found = NULL;
-    if (c == NULL) return NULL;
-    pthread_mutex_lock(&registry_lock);
-    for (p = &registry; *p != NULL; p = &(*p)->next) {
-        if ((void *)*p == c) {
-            found = *p;
-            *p = found->next;
-            break;
-        }
-    }
-    pthread_mutex_unlock(&registry_lock);
-    return found;
+    return (Instance *)fmi2g_handle_owner(&instances, c);
 }
 
 /* ------------------------------------------------------------------ checks */
-static int valid_utf8(const unsigned char *s, size_t n) {
-    size_t i = 0;
-    while (i < n) {
-        unsigned char b = s[i];
-        unsigned int cp, k, len;
-        if (b == 0) return 0;
-        if (b < 0x80) { i++; continue; }
-        if ((b & 0xE0) == 0xC0) { len = 1; cp = b & 0x1Fu; }
-        else if ((b & 0xF0) == 0xE0) { len = 2; cp = b & 0x0Fu; }
-        else if ((b & 0xF8) == 0xF0) { len = 3; cp = b & 0x07u; }
-        else return 0;
-        for (k = 1; k <= len; k++) {
-            if (i + k >= n || (s[i + k] & 0xC0) != 0x80) return 0;
-            cp = (cp << 6) | (s[i + k] & 0x3Fu);
-        }
-        if ((len == 1 && cp < 0x80) || (len == 2 && cp < 0x800) || (len == 3 && cp < 0x10000) || cp > 0x10FFFF ||
-            (cp >= 0xD800 && cp <= 0xDFFF))
-            return 0;
-        i += len + 1;
-    }
-    return 1;
-}
-
-static int hex_digit(char c) {
-    if (c >= '0' && c <= '9') return c - '0';
-    if (c >= 'a' && c <= 'f') return c - 'a' + 10;
-    if (c >= 'A' && c <= 'F') return c - 'A' + 10;
-    return -1;
+static int valid_text(const char *s) {
+    return fmi2g_valid_utf8((const unsigned char *)s, strlen(s));
 }
 
 /* why fmuResourceLocation is not a file URI of an existing folder, or NULL */
 static const char *resource_problem(const char *location) {
-    char path[4096];
-    size_t n = 0;
-    const char *p = location;
-    struct stat st;
-    if (strncmp(p, "file://localhost/", 17) == 0) p += 16;
-    else if (strncmp(p, "file:///", 8) == 0) p += 7;
-    else if (strncmp(p, "file:/", 6) == 0 && p[6] != '/') p += 5;
-    else return "fmuResourceLocation must be a file URI (file:///...)";
-    for (; *p; p++) {
-        char c = *p;
-        if (c == '%') {
-            int hi = hex_digit(p[1]), lo = hi < 0 ? -1 : hex_digit(p[2]);
-            if (lo < 0 || (hi == 0 && lo == 0)) return "fmuResourceLocation has an invalid %-escape";
-            c = (char)(hi * 16 + lo);
-            p += 2;
-        }
-        if (n + 1 >= sizeof path) return "fmuResourceLocation is too long";
-        path[n++] = c;
-    }
-    path[n] = '\0';
-    if (stat(path, &st) != 0 || !S_ISDIR(st.st_mode))
-        return "fmuResourceLocation does not name an existing folder (the FMU's resources)";
-    return NULL;
+    char path[FMI2G_PATH_BYTES];
+    const char *why = fmi2g_resource_path(location, path);
+    return why != NULL ? why : fmi2g_folder_problem(path);
 }
 
 static int is_computed(const Fmi2lVariable *v) {
@@ -346,309 +259,15 @@ static void release(Instance *inst) {
     inst->set_up = 0;
 }
 
-/* ------------------------------------------------------------------ FNV-1a and the state blob */
-static uint64_t fnv1a(uint64_t h, const unsigned char *p, size_t n) {
-    size_t i;
-    for (i = 0; i < n; i++) {
-        h ^= p[i];
-        h *= 0x100000001b3ull;
-    }
-    return h;
-}
-#define FNV_OFFSET 0xcbf29ce484222325ull
-
-static uint64_t blob_checksum(const unsigned char *blob, size_t payload) {
-    uint64_t h = fnv1a(FNV_OFFSET, blob, STATE_CHECKSUM_AT);
-    return fnv1a(h, blob + STATE_HEADER, payload);
-}
-
-typedef struct {
-    unsigned char *p;
-    size_t n, cap;
-    int out_of_memory;
-} Writer;
-
-static void put(Writer *w, const void *data, size_t n) {
-    if (w->out_of_memory) return;
-    if (w->n + n > w->cap) {
-        size_t cap = w->cap ? w->cap : 1024;
-        unsigned char *p;
-        while (cap < w->n + n) cap *= 2;
-        p = (unsigned char *)realloc(w->p, cap);
-        if (p == NULL) { w->out_of_memory = 1; return; }
-        w->p = p;
-        w->cap = cap;
-    }
-    memcpy(w->p + w->n, data, n);
-    w->n += n;
-}
-
-static void put_u64(Writer *w, uint64_t x) {
-    unsigned char b[8];
-    int k;
-    for (k = 0; k < 8; k++) b[k] = (unsigned char)(x >> (8 * k));
-    put(w, b, 8);
-}
-
-static void put_u32(Writer *w, uint32_t x) {
-    unsigned char b[4];
-    int k;
-    for (k = 0; k < 4; k++) b[k] = (unsigned char)(x >> (8 * k));
-    put(w, b, 4);
-}
-
-static void put_f64(Writer *w, double x) {
-    uint64_t bits;
-    memcpy(&bits, &x, 8);
-    put_u64(w, bits);
-}
-
-static void store_u64(unsigned char *p, uint64_t x) {
-    int k;
-    for (k = 0; k < 8; k++) p[k] = (unsigned char)(x >> (8 * k));
-}
-
-/* the instance's state as a blob (malloc'ed, *size set); NULL when memory is short */
+/* ------------------------------------------------------------------ FMU states */
 static unsigned char *serialise(Instance *inst, size_t *size) {
-    Writer w = {NULL, 0, 0, 0};
-    unsigned char header[STATE_HEADER];
-    size_t k;
-    memset(header, 0, sizeof header);
-    memcpy(header, STATE_MAGIC, sizeof STATE_MAGIC);
-    header[8] = (unsigned char)STATE_FORMAT;
-    memcpy(header + 12, MODEL.model_identifier, strnlen(MODEL.model_identifier, STATE_ID_BYTES - 1));
-    memcpy(header + 44, FMI2L_GUID, strnlen(FMI2L_GUID, STATE_GUID_BYTES - 1));
-    put(&w, header, sizeof header);
-    put_u32(&w, (uint32_t)inst->phase);
-    put_u32(&w, (uint32_t)inst->set_up);
-    put_u32(&w, (uint32_t)inst->has_stop);
-    put_u32(&w, (uint32_t)NVARS);
-    put_f64(&w, inst->time);
-    put_f64(&w, inst->start_time);
-    put_f64(&w, inst->stop_time);
-    for (k = 0; k < NVARS; k++) {
-        const Fmi2lValue *x = &inst->values[k];
-        switch (MODEL.variables[k].type) {
-        case FMI2L_REAL: put_f64(&w, x->r); break;
-        case FMI2L_INTEGER:
-        case FMI2L_BOOLEAN: put_u32(&w, (uint32_t)x->i); break;
-        case FMI2L_STRING: {
-            size_t len = strlen(x->s);
-            put_u32(&w, (uint32_t)len);
-            put(&w, x->s, len);
-            break;
-        }
-        }
-    }
-    if (inst->set_up) {
-        unsigned char *buffer = (unsigned char *)calloc(1, MODEL.state_size ? MODEL.state_size : 1);
-        if (buffer == NULL) { free(w.p); return NULL; }
-        MODEL.save(inst->self, buffer);
-        put_u64(&w, (uint64_t)MODEL.state_size);
-        put(&w, buffer, MODEL.state_size);
-        free(buffer);
-    } else {
-        put_u64(&w, 0);
-    }
-    if (w.out_of_memory) { free(w.p); return NULL; }
-    store_u64(w.p + 84, (uint64_t)(w.n - STATE_HEADER));
-    store_u64(w.p + STATE_CHECKSUM_AT, blob_checksum(w.p, w.n - STATE_HEADER));
-    *size = w.n;
-    return w.p;
-}
-
-typedef struct {
-    const unsigned char *p;
-    size_t n, at;
-} Reader;
-
-static int take(Reader *r, void *out, size_t n) {
-    if (n > r->n - r->at) return 1;
-    memcpy(out, r->p + r->at, n);
-    r->at += n;
-    return 0;
-}
-
-static int take_u64(Reader *r, uint64_t *x) {
-    unsigned char b[8];
-    int k;
-    if (take(r, b, 8)) return 1;
-    *x = 0;
-    for (k = 7; k >= 0; k--) *x = (*x << 8) | b[k];
-    return 0;
-}
-
-static int take_u32(Reader *r, uint32_t *x) {
-    unsigned char b[4];
-    int k;
-    if (take(r, b, 4)) return 1;
-    *x = 0;
-    for (k = 3; k >= 0; k--) *x = (*x << 8) | b[k];
-    return 0;
-}
-
-static int take_f64(Reader *r, double *x) {
-    uint64_t bits;
-    if (take_u64(r, &bits)) return 1;
-    memcpy(x, &bits, 8);
-    return 0;
-}
-
-/* a blob, checked and decoded (values malloc'ed; state points into the blob) */
-typedef struct {
-    Phase phase;
-    int set_up, has_stop;
-    double time, start_time, stop_time;
-    Fmi2lValue *values;
-    const unsigned char *state;
-} Decoded;
-
-static uint64_t load_u64(const unsigned char *p) {
-    uint64_t x = 0;
-    int k;
-    for (k = 7; k >= 0; k--) x = (x << 8) | p[k];
-    return x;
-}
-
-/* decode and check `blob`; 0 ok (free d->values), else the reason in `why` */
-static int decode(const unsigned char *blob, size_t size, Decoded *d, char *why, size_t wn) {
-    char id[STATE_ID_BYTES + 1], guid[STATE_GUID_BYTES + 1];
-    uint32_t version, phase, set_up, has_stop, nvars;
-    uint64_t payload, state_size;
-    Reader r;
-    size_t k;
-    d->values = NULL;
-    if (size < STATE_HEADER) {
-        snprintf(why, wn, "truncated: %zu bytes, the header alone takes %d", size, STATE_HEADER);
-        return 1;
-    }
-    if (memcmp(blob, STATE_MAGIC, sizeof STATE_MAGIC) != 0) {
-        snprintf(why, wn, "not an FMU state of this product (wrong magic number)");
-        return 1;
-    }
-    version = (uint32_t)blob[8] | (uint32_t)blob[9] << 8 | (uint32_t)blob[10] << 16 | (uint32_t)blob[11] << 24;
-    if (version != STATE_FORMAT) {
-        snprintf(why, wn, "state format %u is not supported (this FMU reads format %u)", version, STATE_FORMAT);
-        return 1;
-    }
-    memcpy(id, blob + 12, STATE_ID_BYTES);
-    id[STATE_ID_BYTES] = '\0';
-    memcpy(guid, blob + 44, STATE_GUID_BYTES);
-    guid[STATE_GUID_BYTES] = '\0';
-    payload = load_u64(blob + 84);
-    if (payload != size - STATE_HEADER) {
-        snprintf(why, wn, "the header announces %llu bytes of payload, the blob holds %zu",
-                 (unsigned long long)payload, size - STATE_HEADER);
-        return 1;
-    }
-    if (load_u64(blob + STATE_CHECKSUM_AT) != blob_checksum(blob, size - STATE_HEADER)) {
-        snprintf(why, wn, "checksum mismatch: the state is corrupt");
-        return 1;
-    }
-    if (memchr(id, '\0', STATE_ID_BYTES) == NULL || strcmp(id, MODEL.model_identifier) != 0) {
-        snprintf(why, wn, "the state belongs to another model, not %s", MODEL.model_identifier);
-        return 1;
-    }
-    if (strcmp(guid, FMI2L_GUID) != 0) {
-        snprintf(why, wn, "it belongs to another FMU (GUID %.40s), not %s", valid_utf8((unsigned char *)guid,
-                 strlen(guid)) ? guid : "not text", FMI2L_GUID);
-        return 1;
-    }
-    r.p = blob + STATE_HEADER;
-    r.n = size - STATE_HEADER;
-    r.at = 0;
-    if (take_u32(&r, &phase) || take_u32(&r, &set_up) || take_u32(&r, &has_stop) || take_u32(&r, &nvars) ||
-        take_f64(&r, &d->time) || take_f64(&r, &d->start_time) || take_f64(&r, &d->stop_time)) {
-        snprintf(why, wn, "the payload is too short");
-        return 1;
-    }
-    if (phase > PHASE_ERROR || set_up > 1 || has_stop > 1) {
-        snprintf(why, wn, "phase %u, set-up flag %u or stop-time flag %u is out of range", phase, set_up, has_stop);
-        return 1;
-    }
-    if (nvars != NVARS) {
-        snprintf(why, wn, "the state has %u variables, this model %zu", nvars, NVARS);
-        return 1;
-    }
-    if (!isfinite(d->time) || !isfinite(d->start_time) || (has_stop && isnan(d->stop_time)) ||
-        fabs(d->start_time) > MODEL.max_time || fabs(d->time) > MODEL.max_time) {
-        snprintf(why, wn, "time %g, start time %g or stop time %g is not a valid time", d->time, d->start_time,
-                 d->stop_time);
-        return 1;
-    }
-    if (set_up != (phase == PHASE_STEP || phase == PHASE_TERMINATED ||
-                   (phase == PHASE_ERROR && set_up))) {
-        snprintf(why, wn, "a state in phase '%s' %s a model state", PHASE_NAMES[phase],
-                 set_up ? "cannot hold" : "must hold");
-        return 1;
-    }
-    d->phase = (Phase)phase;
-    d->set_up = (int)set_up;
-    d->has_stop = (int)has_stop;
-    d->values = (Fmi2lValue *)calloc(NVARS ? NVARS : 1, sizeof *d->values);
-    if (d->values == NULL) {
-        snprintf(why, wn, "out of memory");
-        return 1;
-    }
-    for (k = 0; k < NVARS; k++) {
-        const Fmi2lVariable *v = &MODEL.variables[k];
-        Fmi2lValue *x = &d->values[k];
-        uint32_t u, len;
-        int bad = 0;
-        switch (v->type) {
-        case FMI2L_REAL:
-            bad = take_f64(&r, &x->r);
-            if (!bad && real_problem(v, x->r, why, wn)) goto refused;
-            break;
-        case FMI2L_INTEGER:
-            bad = take_u32(&r, &u);
-            x->i = (int32_t)u;
-            break;
-        case FMI2L_BOOLEAN:
-            bad = take_u32(&r, &u);
-            if (!bad && u > 1) {
-                snprintf(why, wn, "variable '%s' must be 0 or 1, not %u", v->name, u);
-                goto refused;
-            }
-            x->i = (int32_t)u;
-            break;
-        case FMI2L_STRING:
-            bad = take_u32(&r, &len);
-            if (!bad && len >= FMI2L_MAX_STRING) {
-                snprintf(why, wn, "variable '%s' must be a string of fewer than %d bytes", v->name, FMI2L_MAX_STRING);
-                goto refused;
-            }
-            if (!bad) bad = take(&r, x->s, len);
-            if (!bad && !valid_utf8((const unsigned char *)x->s, len)) {
-                snprintf(why, wn, "variable '%s' is not valid UTF-8 text", v->name);
-                goto refused;
-            }
-            x->s[bad ? 0 : len] = '\0';
-            break;
-        }
-        if (bad) {
-            snprintf(why, wn, "the payload ends inside variable '%s'", v->name);
-            goto refused;
-        }
-    }
-    if (take_u64(&r, &state_size) || state_size != (set_up ? MODEL.state_size : 0) ||
-        state_size != r.n - r.at) {
-        snprintf(why, wn, "the model state must take %zu bytes and end the payload",
-                 set_up ? MODEL.state_size : (size_t)0);
-        goto refused;
-    }
-    d->state = r.p + r.at;
-    return 0;
-refused:
-    free(d->values);
-    d->values = NULL;
-    return 1;
+    Fmi2lSnapshot now = {inst->phase, inst->set_up, inst->has_stop, inst->time, inst->start_time, inst->stop_time,
+                         inst->values, NULL};
+    return fmi2l_state_write(&now, inst->self, size);
 }
 
 static StateHandle *known_state(Instance *inst, fmi2FMUstate s) {
-    StateHandle *h;
-    for (h = inst->states; h != NULL && (void *)h != s; h = h->next) {}
-    return h;
+    return fmi2g_handle_owner(&states, s) == inst ? (StateHandle *)s : NULL;
 }
 
 static int unknown_state(Instance *inst, const char *fn, fmi2FMUstate s) {
@@ -658,26 +277,24 @@ static int unknown_state(Instance *inst, const char *fn, fmi2FMUstate s) {
     return 1;
 }
 
+/* a handle to `bytes` given out to inst, or NULL when memory is short (bytes then stay the caller's) */
 static StateHandle *new_state(Instance *inst, unsigned char *bytes, size_t size) {
     StateHandle *h = (StateHandle *)calloc(1, sizeof *h);
     if (h == NULL) return NULL;
     h->bytes = bytes;
     h->size = size;
-    h->next = inst->states;
-    inst->states = h;
+    if (fmi2g_handle_add(&states, h, inst) != 0) {
+        free(h);
+        return NULL;
+    }
     return h;
 }
 
-static void drop_state(Instance *inst, StateHandle *h) {
-    StateHandle **p;
-    for (p = &inst->states; *p != NULL; p = &(*p)->next) {
-        if (*p == h) {
-            *p = h->next;
-            free(h->bytes);
-            free(h);
-            return;
-        }
-    }
+/* a handle taken back, and its blob freed */
+static void drop_state(StateHandle *h) {
+    fmi2g_handle_remove(&states, h);
+    free(h->bytes);
+    free(h);
 }
 
 static int same_parameters(const Fmi2lValue *a, const Fmi2lValue *b) {
@@ -694,7 +311,7 @@ static int same_parameters(const Fmi2lValue *a, const Fmi2lValue *b) {
 
 /* apply a decoded state; 0 ok, else the reason in ctx (the instance may then be half-applied: the caller rolls
  * back) */
-static int apply(Instance *inst, const Decoded *d, Fmi2lContext *ctx) {
+static int apply(Instance *inst, const Fmi2lSnapshot *d, Fmi2lContext *ctx) {
     int rebuild = d->set_up && !(inst->set_up && same_parameters(inst->values, d->values));
     if (d->set_up) {
         char why[MESSAGE_BYTES];
@@ -708,7 +325,7 @@ static int apply(Instance *inst, const Decoded *d, Fmi2lContext *ctx) {
         inst->set_up = 1;
         memcpy(inst->values, d->values, NVARS * sizeof *inst->values); /* setup wrote the outputs at t0 */
     }
-    if (d->set_up && MODEL.restore(ctx, inst->self, inst->values, d->state)) return 1;
+    if (d->set_up && MODEL.restore(ctx, inst->self, inst->values, d->model_state)) return 1;
     inst->time = d->time;
     inst->start_time = d->start_time;
     inst->stop_time = d->stop_time;
@@ -719,12 +336,12 @@ static int apply(Instance *inst, const Decoded *d, Fmi2lContext *ctx) {
 
 /* check and apply a blob, all or nothing */
 static fmi2Status set_state(Instance *inst, const char *fn, const unsigned char *blob, size_t size) {
-    Decoded d, back;
+    Fmi2lSnapshot d, back;
     Fmi2lContext ctx;
     char why[MESSAGE_BYTES];
     unsigned char *saved;
     size_t saved_size = 0;
-    if (decode(blob, size, &d, why, sizeof why))
+    if (fmi2l_state_read(blob, size, real_problem, &d, why, sizeof why))
         return refuse(inst, fn, "state refused, instance unchanged: %s", why);
     saved = serialise(inst, &saved_size);
     if (saved == NULL) {
@@ -740,7 +357,7 @@ static fmi2Status set_state(Instance *inst, const char *fn, const unsigned char 
     free(d.values);
     snprintf(why, sizeof why, "%s", reason(&ctx));
     context(&ctx, inst, fn);
-    if (decode(saved, saved_size, &back, ctx.message, sizeof ctx.message) == 0) {
+    if (fmi2l_state_read(saved, saved_size, real_problem, &back, ctx.message, sizeof ctx.message) == 0) {
         int failed = apply(inst, &back, &ctx);
         free(back.values);
         if (!failed) {
@@ -751,6 +368,16 @@ static fmi2Status set_state(Instance *inst, const char *fn, const unsigned char 
     free(saved);
     release(inst);
     return fail(inst, fn, "%s; rolling back failed too: %s", why, reason(&ctx));
+}
+
+/* the memory of an instance (NULL, or out of the list of instances) */
+static void free_instance(Instance *inst) {
+    if (inst == NULL) return;
+    free(inst->values);
+    free(inst->saved_numbers);
+    free(inst->self);
+    free(inst->saved_state);
+    free(inst);
 }
 
 /* ------------------------------------------------------------------ exported API */
@@ -764,20 +391,19 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     (void)visible;
     if (cb == NULL || cb->logger == NULL) return NULL; /* a logger is mandatory: nobody to tell */
     if (name == NULL || name[0] == '\0') why = "instanceName must be a non-empty string";
-    else if (!valid_utf8((const unsigned char *)name, strlen(name))) why = "instanceName must be valid UTF-8";
+    else if (!valid_text(name)) why = "instanceName must be valid UTF-8";
     else if (cb->allocateMemory == NULL || cb->freeMemory == NULL)
         why = "the allocateMemory and freeMemory callbacks are required";
     else if (type != fmi2CoSimulation) why = "this FMU supports fmi2CoSimulation only";
     else if (guid == NULL || strcmp(guid, FMI2L_GUID) != 0)
         why = "GUID does not match modelDescription.xml (" FMI2L_GUID ")";
     else if (resources == NULL || resources[0] == '\0') why = "fmuResourceLocation is required";
-    else if (!valid_utf8((const unsigned char *)resources, strlen(resources)))
-        why = "fmuResourceLocation must be valid UTF-8";
+    else if (!valid_text(resources)) why = "fmuResourceLocation must be valid UTF-8";
     else why = resource_problem(resources);
     if (why != NULL) {
         char line[MESSAGE_BYTES];
         snprintf(line, sizeof line, "fmi2Instantiate: %s", why);
-        log_to(cb, name != NULL && valid_utf8((const unsigned char *)name, strlen(name)) ? name : "",
+        log_to(cb, name != NULL && valid_text(name) ? name : "",
                fmi2Error, "logStatusError", line);
         return NULL;
     }
@@ -788,39 +414,29 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
         inst->self = (unsigned char *)calloc(1, MODEL.instance_size ? MODEL.instance_size : 1);
         inst->saved_state = (unsigned char *)calloc(1, MODEL.state_size ? MODEL.state_size : 1);
     }
-    if (inst == NULL || !inst->values || !inst->saved_numbers || !inst->self || !inst->saved_state) {
-        if (inst != NULL) {
-            free(inst->values);
-            free(inst->saved_numbers);
-            free(inst->self);
-            free(inst->saved_state);
-            free(inst);
-        }
-        log_to(cb, name, fmi2Error, "logStatusError", "fmi2Instantiate: out of memory");
-        return NULL;
+    if (inst != NULL && inst->values && inst->saved_numbers && inst->self && inst->saved_state) {
+        inst->cb = *cb;
+        snprintf(inst->name, sizeof inst->name, "%s", name);
+        inst->debug = logging != 0;
+        inst->phase = PHASE_INSTANTIATED;
+        start_values(inst);
+        if (fmi2g_handle_add(&instances, inst, inst) == 0) return inst; /* known from now on */
     }
-    inst->cb = *cb;
-    snprintf(inst->name, sizeof inst->name, "%s", name);
-    inst->debug = logging != 0;
-    inst->phase = PHASE_INSTANTIATED;
-    start_values(inst);
-    pthread_mutex_lock(&registry_lock);
-    inst->next = registry;
-    registry = inst;
-    pthread_mutex_unlock(&registry_lock);
-    return inst;
+    free_instance(inst);
+    log_to(cb, name, fmi2Error, "logStatusError", "fmi2Instantiate: out of memory");
+    return NULL;
 }
 
 void fmi2FreeInstance(fmi2Component c) {
-    Instance *inst = unregister(c);
+    Instance *inst = (Instance *)fmi2g_handle_remove(&instances, c);
+    StateHandle *h;
     if (inst == NULL) return; /* not an instance of this FMU, or freed already */
     release(inst);
-    while (inst->states != NULL) drop_state(inst, inst->states);
-    free(inst->values);
-    free(inst->saved_numbers);
-    free(inst->self);
-    free(inst->saved_state);
-    free(inst);
+    while ((h = (StateHandle *)fmi2g_handle_remove_owned(&states, inst)) != NULL) {
+        free(h->bytes);
+        free(h);
+    }
+    free_instance(inst);
 }
 
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n, const fmi2String categories[]) {
@@ -847,7 +463,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean tolerance_defined, f
     if (inst == NULL) return fmi2Error;
     if (inst->phase != PHASE_INSTANTIATED)
         return fail(inst, fn, "not allowed in phase '%s' (only after fmi2Instantiate or fmi2Reset)",
-                    PHASE_NAMES[inst->phase]);
+                    fmi2l_phase_names[inst->phase]);
     if (!isfinite(start)) return fail(inst, fn, "startTime=%g must be finite", start);
     if (fabs(start) > MODEL.max_time)
         return fail(inst, fn, "startTime=%.17g lies outside the model's time range [-%g, %g] s", start,
@@ -865,7 +481,7 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
     if (inst == NULL) return fmi2Error;
     if (inst->phase != PHASE_INSTANTIATED)
         return fail(inst, "fmi2EnterInitializationMode", "not allowed in phase '%s' (only after fmi2Instantiate, "
-                    "fmi2SetupExperiment or fmi2Reset)", PHASE_NAMES[inst->phase]);
+                    "fmi2SetupExperiment or fmi2Reset)", fmi2l_phase_names[inst->phase]);
     inst->phase = PHASE_INITIALIZATION;
     return fmi2OK;
 }
@@ -879,7 +495,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     if (inst->phase == PHASE_ERROR) return fail(inst, fn, "instance is in error state");
     if (inst->phase != PHASE_INITIALIZATION)
         return fail(inst, fn, "not allowed in phase '%s' (call fmi2EnterInitializationMode first)",
-                    PHASE_NAMES[inst->phase]);
+                    fmi2l_phase_names[inst->phase]);
     if (parameter_ranges(inst->values, why, sizeof why)) return fail(inst, fn, "invalid parameter: %s", why);
     context(&ctx, inst, fn);
     if (MODEL.validate && MODEL.validate(&ctx, inst->values))
@@ -900,7 +516,7 @@ fmi2Status fmi2Terminate(fmi2Component c) {
     if (inst == NULL) return fmi2Error;
     if (inst->phase == PHASE_INSTANTIATED || inst->phase == PHASE_INITIALIZATION)
         return fail(inst, "fmi2Terminate", "not allowed in phase '%s' (only after fmi2ExitInitializationMode)",
-                    PHASE_NAMES[inst->phase]);
+                    fmi2l_phase_names[inst->phase]);
     if (inst->phase == PHASE_STEP) inst->phase = PHASE_TERMINATED;
     return fmi2OK;
 }
@@ -928,7 +544,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_se
         return fail(inst, fn, "instance is in error state; call fmi2SetFMUstate or fmi2Reset");
     if (inst->phase != PHASE_STEP)
         return fail(inst, fn, "not allowed in phase '%s' (only between fmi2ExitInitializationMode and "
-                    "fmi2Terminate)", PHASE_NAMES[inst->phase]);
+                    "fmi2Terminate)", fmi2l_phase_names[inst->phase]);
     if (!isfinite(h) || h <= 0.0) return fail(inst, fn, "communicationStepSize=%g must be finite and > 0", h);
     tol = fmin(TIME_TOLERANCE * fmax(1.0, fabs(inst->time)), 1e-3 * h);
     if (!isfinite(t) || fabs(t - inst->time) > tol)
@@ -1082,7 +698,7 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
         len = strnlen(value[k], FMI2L_MAX_STRING);
         if (len >= FMI2L_MAX_STRING)
             return fail(inst, fn, "the value of '%s' is longer than %d bytes", name, FMI2L_MAX_STRING - 1);
-        if (!valid_utf8((const unsigned char *)value[k], len))
+        if (!fmi2g_valid_utf8((const unsigned char *)value[k], len))
             return fail(inst, fn, "the value of '%s' is not valid UTF-8", name);
     }
     for (k = 0; k < nvr; k++) snprintf(inst->values[vr[k]].s, FMI2L_MAX_STRING, "%s", value[k]);
@@ -1131,7 +747,7 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *s) {
     if (s == NULL) return refuse(inst, "fmi2FreeFMUstate", "the state pointer must not be NULL");
     if (*s == NULL) return fmi2OK; /* the standard: a NULL state is ignored */
     if (unknown_state(inst, "fmi2FreeFMUstate", *s)) return fmi2Error;
-    drop_state(inst, known_state(inst, *s));
+    drop_state(known_state(inst, *s));
     *s = NULL;
     return fmi2OK;
 }
@@ -1163,16 +779,17 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte bytes
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t n, fmi2FMUstate *s) {
     static const char fn[] = "fmi2DeSerializeFMUstate";
     Instance *inst = find(c);
-    Decoded d;
+    Fmi2lSnapshot d;
     char why[MESSAGE_BYTES];
     unsigned char *copy;
     StateHandle *h;
     if (inst == NULL) return fmi2Error;
     if (s == NULL) return refuse(inst, fn, "the state pointer must not be NULL");
     if (n > 0 && bytes == NULL) return refuse(inst, fn, "the byte buffer must not be NULL");
-    if (n > MAX_STATE_BYTES)
-        return refuse(inst, fn, "%zu bytes is more than a state of this FMU may take (%zu)", n, MAX_STATE_BYTES);
-    if (decode((const unsigned char *)bytes, n, &d, why, sizeof why))
+    if (n > FMI2L_MAX_STATE_BYTES)
+        return refuse(inst, fn, "%zu bytes is more than a state of this FMU may take (%zu)", n,
+                      FMI2L_MAX_STATE_BYTES);
+    if (fmi2l_state_read((const unsigned char *)bytes, n, real_problem, &d, why, sizeof why))
         return refuse(inst, fn, "state refused: %s", why);
     free(d.values);
     copy = (unsigned char *)malloc(n);

@@ -3,9 +3,10 @@
  * fmi2_layer.c implements every fmi2* function of the standard headers (fmpy's c-code folder): instantiate (GUID,
  * resource location and callbacks checked), setupExperiment, initialization mode, get/set of every type with
  * value-reference, causality/variability and call-sequence checks, doStep (step size, time continuity, non-finite
- * results), terminate, reset, freeInstance, FMU states (get/set/free, serialised as a versioned, checksummed blob)
- * and the logger.  Every error returns fmi2Error with a message naming what was wrong; nothing a host passes is
- * taken for a pointer except the instance and state handles this binary gave out, which are looked up first.
+ * results), terminate, reset, freeInstance, FMU states (get/set/free, serialised as a versioned, checksummed blob:
+ * fmi2_state.c) and the logger.  Every error returns fmi2Error with a message naming what was wrong; nothing a host
+ * passes is taken for a pointer except the instance and state handles this binary gave out, which are looked up
+ * first (fmu_src/fmi/fmi2_guard.c, shared with the pythonfmu FMUs' shim).
  *
  * A model is one C file that defines the constant `fmi2l_model` (below); one shared library holds the layer and one
  * model.  Its variable table is generated at build time by fmu_src/native/package.py from the same Var list as the

@@ -1,8 +1,9 @@
 """The native kind of the product's three FMUs: the same models in C99, compiled at build time, no Python at run time.
 
 ``build_native(scenario, variant, out_dir)`` writes ``UnicycleReference.fmu``, ``UnicycleController.fmu`` and
-``UnicyclePlant.fmu``: each holds ``binaries/linux64/<model>.so`` (the FMI 2.0 layer ``fmi2_layer.c`` and the model's
-C file, linked against libc and libm only), ``modelDescription.xml`` rendered by ``fmu_src.fmi.model_description``
+``UnicyclePlant.fmu``: each holds ``binaries/linux64/<model>.so`` (the FMI 2.0 layer ``fmi2_layer.c`` with its state
+blob ``fmi2_state.c``, the checks shared with the pythonfmu kind ``fmu_src/fmi/fmi2_guard.c``, and the model's C file,
+linked against libc and libm only), ``modelDescription.xml`` rendered by ``fmu_src.fmi.model_description``
 from the same variable tables as the pythonfmu kind (``fmu_src/fmi/{reference,controller,plant}.py``: names, value
 references, causalities, variabilities, units, descriptions; start values from the scenario) and
 ``resources/scenario.json``.  Each model is compiled with its generated ``model_variables.h`` (the table as C, with
@@ -27,6 +28,7 @@ from xml.etree.ElementTree import Element, SubElement, tostring
 
 from fmu_src.fmi import model_description
 from fmu_src.fmi.build import write_fmu_archive
+from fmu_src.fmi.guard import GUARD_DIR, GUARD_HEADER, GUARD_SOURCE
 from fmu_src.fmi.package import STAMP, _source_digest, check_variant, design_variants, fmu_digests, start_values
 from fmu_src.fmi.slave import BaseSlave, Var
 from fmu_src.outputs import Staged, Stop
@@ -199,9 +201,9 @@ def build_model(name: str, starts: dict, designs: dict, work: Path, out_dir: Pat
     folder = work / name
     folder.mkdir()
     (folder / "model_variables.h").write_text(variables_header(name, cls.VARIABLES, starts))
-    sources = [NATIVE_DIR / "fmi2_layer.c", NATIVE_DIR / MODELS[name]]
+    sources = [NATIVE_DIR / "fmi2_layer.c", NATIVE_DIR / "fmi2_state.c", GUARD_SOURCE, NATIVE_DIR / MODELS[name]]
     quick = []  # the casadi-generated MPC, compiled at -O1 (see compiler.compile_shared)
-    include_dirs, link = (folder, NATIVE_DIR, fmi_headers()), ()
+    include_dirs, link = (folder, NATIVE_DIR, GUARD_DIR, fmi_headers()), ()
     if name == "UnicycleController":
         mpc_sources = _controller_sources(designs, folder)
         sources += mpc_sources
@@ -211,7 +213,7 @@ def build_model(name: str, starts: dict, designs: dict, work: Path, out_dir: Pat
     render = dict(starts=starts, description=cls.description, generation_tool=GENERATION_TOOL)
     skeleton = description_source(name, cls.VARIABLES)
     xml0 = model_description.render(skeleton, cls.VARIABLES, guid="", **render)
-    headers = sorted(NATIVE_DIR.glob("*.h")) + sorted(folder.glob("*.h"))
+    headers = sorted(NATIVE_DIR.glob("*.h")) + [GUARD_HEADER] + sorted(folder.glob("*.h"))
     guid = _guid(name, xml0, sources + headers)
     library = compile_shared(sources, folder / f"{name}.so", include_dirs=include_dirs,
                              defines={"FMI2L_GUID": f'"{guid}"'}, quick=quick, link=link)
