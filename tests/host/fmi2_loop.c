@@ -2,10 +2,11 @@
  * A closed-loop FMI 2.0 co-simulation master in C, used by the test-suite (tests/c_loop.py builds its command line
  * from fmu_src.systems.loop) and the benchmarks.
  *
- * It loads several *extracted* FMUs the way a non-Python tool does (dlopen with RTLD_NOW | RTLD_LOCAL), connects
- * outputs to inputs by value reference as told on the command line, steps them at a fixed communication step in
- * the order given (sequential, Gauss-Seidel: each FMU reads the outputs its sources have when it steps) and writes
- * the recorded variables as a CSV in the fmi-cross-check layout.  Nothing in it knows the product's models.
+ * It loads several *extracted* FMUs the way a non-Python tool does (orchestrator/check/fmi_host.h: dlopen with
+ * RTLD_NOW | RTLD_LOCAL), connects outputs to inputs by value reference as told on the command line, steps them at
+ * a fixed communication step in the order given (sequential, Gauss-Seidel: each FMU reads the outputs its sources
+ * have when it steps) and writes the recorded variables as a CSV in the fmi-cross-check layout.  Nothing in it
+ * knows the product's models.
  *
  * Usage:
  *   fmi2_loop --fmu DIR ... [--set T:I.VR=VALUE ...] --connect T:I.VR>J.VR ... --record T:I.VR=COLUMN ...
@@ -38,65 +39,24 @@
  * command line or an unreadable FMU.
  */
 #define _XOPEN_SOURCE 700
-#include <dlfcn.h>
 #include <limits.h>
-#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
 
-/* the FMI 2.0 types and function types this master calls (FMI 2.0 standard, fmi2FunctionTypes.h) */
-typedef void *fmi2Component;
-typedef void *fmi2ComponentEnvironment;
-typedef unsigned int fmi2ValueReference;
-typedef double fmi2Real;
-typedef int fmi2Integer;
-typedef int fmi2Boolean;
-typedef const char *fmi2String;
-typedef enum { fmi2OK, fmi2Warning, fmi2Discard, fmi2Error, fmi2Fatal, fmi2Pending } fmi2Status;
-typedef enum { fmi2ModelExchange, fmi2CoSimulation } fmi2Type;
-typedef void (*fmi2CallbackLogger)(fmi2ComponentEnvironment, fmi2String, fmi2Status, fmi2String, fmi2String,
-                                   ...);
-typedef struct {
-    fmi2CallbackLogger logger;
-    void *(*allocateMemory)(size_t, size_t);
-    void (*freeMemory)(void *);
-    void (*stepFinished)(fmi2ComponentEnvironment, fmi2Status);
-    fmi2ComponentEnvironment componentEnvironment;
-} fmi2CallbackFunctions;
-typedef fmi2Component fInstantiate(fmi2String, fmi2Type, fmi2String, fmi2String, const fmi2CallbackFunctions *,
-                                   fmi2Boolean, fmi2Boolean);
-typedef void fFreeInstance(fmi2Component);
-typedef fmi2Status fSetupExperiment(fmi2Component, fmi2Boolean, fmi2Real, fmi2Real, fmi2Boolean, fmi2Real);
-typedef fmi2Status fComponentOnly(fmi2Component);
-typedef fmi2Status fGetReal(fmi2Component, const fmi2ValueReference *, size_t, fmi2Real *);
-typedef fmi2Status fSetReal(fmi2Component, const fmi2ValueReference *, size_t, const fmi2Real *);
-typedef fmi2Status fGetInteger(fmi2Component, const fmi2ValueReference *, size_t, fmi2Integer *);
-typedef fmi2Status fSetInteger(fmi2Component, const fmi2ValueReference *, size_t, const fmi2Integer *);
-typedef fmi2Status fSetString(fmi2Component, const fmi2ValueReference *, size_t, const fmi2String *);
-typedef fmi2Status fDoStep(fmi2Component, fmi2Real, fmi2Real, fmi2Boolean);
+#include "fmi_host.h"
 
 #define MAX_FMUS 8
 #define MAX_LINKS 256
 #define MAX_COLUMNS 256
 #define MAX_SETS 256
 
+/* an FMU of the loop: its folder as given, then loaded (fmi_host.h), and its instance */
 typedef struct {
-    char dir[PATH_MAX];
-    char id[256];
-    void *lib;
+    const char *dir;
+    HostFmu api;
     fmi2Component c;
-    fInstantiate *instantiate;
-    fFreeInstance *freeInstance;
-    fSetupExperiment *setupExperiment;
-    fComponentOnly *enterInit, *exitInit, *terminate;
-    fGetReal *getReal;
-    fSetReal *setReal;
-    fGetInteger *getInteger, *getBoolean;
-    fSetInteger *setInteger, *setBoolean;
-    fSetString *setString;
-    fDoStep *doStep;
 } Fmu;
 
 /* a connection (output of FMU `from` -> input of FMU `to`) or a recorded column (`to` unused) */
@@ -124,31 +84,9 @@ static size_t n_links = 0, n_columns = 0;
 static Setting settings[MAX_SETS];
 static size_t n_settings = 0;
 
-static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
-                   fmi2String message, ...) {
-    va_list ap;
-    (void)env;
-    fprintf(stderr, "LOG [%s] status=%d category=%s: ", name ? name : "?", (int)status, category ? category : "");
-    va_start(ap, message);
-    vfprintf(stderr, message, ap);
-    va_end(ap);
-    fputc('\n', stderr);
-}
-
-static const fmi2CallbackFunctions callbacks = {logger, calloc, free, NULL, NULL};
-
 static void usage(const char *why) {
     fprintf(stderr, "fmi2_loop: %s (see the header of tests/host/fmi2_loop.c for the usage)\n", why);
     exit(1);
-}
-
-/* fmi2OK or fmi2Warning, else exit 2 naming the call, the FMU and the time */
-static void check(fmi2Status st, const char *what, const Fmu *f, double t) {
-    if (st > fmi2Warning) {
-        fprintf(stderr, "fmi2_loop: %s of %s at t = %.17g returned status %d\n", what, f->id, t, (int)st);
-        printf("FAILED %s %s\n", what, f->id);
-        exit(2);
-    }
 }
 
 /* "I.VR" -> (FMU index, vr); returns the character after the number */
@@ -208,108 +146,30 @@ static void apply_setting(const Setting *s) {
     Fmu *f = &fmus[s->fmu];
     switch (s->type) {
     case 'r':
-        check(f->setReal(f->c, &s->vr, 1, &s->real), "fmi2SetReal (--set)", f, 0.0);
+        host_check(f->api.setReal(f->c, &s->vr, 1, &s->real), "fmi2SetReal (--set)", &f->api, 0.0);
         break;
     case 'i':
-        check(f->setInteger(f->c, &s->vr, 1, &s->integer), "fmi2SetInteger (--set)", f, 0.0);
+        host_check(f->api.setInteger(f->c, &s->vr, 1, &s->integer), "fmi2SetInteger (--set)", &f->api, 0.0);
         break;
     case 'b':
-        check(f->setBoolean(f->c, &s->vr, 1, &s->integer), "fmi2SetBoolean (--set)", f, 0.0);
+        host_check(f->api.setBoolean(f->c, &s->vr, 1, &s->integer), "fmi2SetBoolean (--set)", &f->api, 0.0);
         break;
     default:
-        check(f->setString(f->c, &s->vr, 1, &s->string), "fmi2SetString (--set)", f, 0.0);
+        host_check(f->api.setString(f->c, &s->vr, 1, &s->string), "fmi2SetString (--set)", &f->api, 0.0);
     }
-}
-
-static char *read_file(const char *path) {
-    FILE *fh = fopen(path, "rb");
-    long n;
-    char *buf;
-    if (!fh) return NULL;
-    if (fseek(fh, 0, SEEK_END) != 0 || (n = ftell(fh)) < 0 || fseek(fh, 0, SEEK_SET) != 0) {
-        fclose(fh);
-        return NULL;
-    }
-    buf = malloc((size_t)n + 1);
-    if (!buf || fread(buf, 1, (size_t)n, fh) != (size_t)n) {
-        fclose(fh);
-        free(buf);
-        return NULL;
-    }
-    buf[n] = '\0';
-    fclose(fh);
-    return buf;
-}
-
-/* the value of the first attribute `attr="..."` in xml */
-static int xml_attr(const char *xml, const char *attr, char *out, size_t n) {
-    char key[64];
-    const char *p, *q;
-    snprintf(key, sizeof key, " %s=\"", attr);
-    p = strstr(xml, key);
-    if (!p) return -1;
-    p += strlen(key);
-    q = strchr(p, '"');
-    if (!q || (size_t)(q - p) >= n) return -1;
-    memcpy(out, p, (size_t)(q - p));
-    out[q - p] = '\0';
-    return 0;
-}
-
-static void *sym(Fmu *f, const char *name) {
-    void *p = dlsym(f->lib, name);
-    if (!p) {
-        fprintf(stderr, "fmi2_loop: %s: missing symbol %s\n", f->id, name);
-        exit(1);
-    }
-    return p;
 }
 
 /* load, instantiate, apply the --set options of this FMU, initialise */
 static void start(Fmu *f) {
-    char path[PATH_MAX + 512], uri[PATH_MAX + 32], guid[256];
-    char *xml;
     size_t k;
-    snprintf(path, sizeof path, "%s/modelDescription.xml", f->dir);
-    xml = read_file(path);
-    if (!xml || xml_attr(xml, "modelIdentifier", f->id, sizeof f->id) || xml_attr(xml, "guid", guid, sizeof guid)) {
-        fprintf(stderr, "fmi2_loop: cannot read %s\n", path);
+    if (host_load(&f->api, f->dir) != HOST_LOADED) {
+        fprintf(stderr, "fmi2_loop: %s\n", f->api.error);
         exit(1);
     }
-    free(xml);
-    snprintf(path, sizeof path, "%s/binaries/linux64/%s.so", f->dir, f->id);
-    snprintf(uri, sizeof uri, "file://%s/resources", f->dir);
-    f->lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
-    if (!f->lib) {
-        fprintf(stderr, "fmi2_loop: dlopen failed: %s\n", dlerror());
-        exit(1);
-    }
-    /* dlsym returns void *; POSIX guarantees the conversion to a function pointer */
-    *(void **)&f->instantiate = sym(f, "fmi2Instantiate");
-    *(void **)&f->freeInstance = sym(f, "fmi2FreeInstance");
-    *(void **)&f->setupExperiment = sym(f, "fmi2SetupExperiment");
-    *(void **)&f->enterInit = sym(f, "fmi2EnterInitializationMode");
-    *(void **)&f->exitInit = sym(f, "fmi2ExitInitializationMode");
-    *(void **)&f->terminate = sym(f, "fmi2Terminate");
-    *(void **)&f->getReal = sym(f, "fmi2GetReal");
-    *(void **)&f->setReal = sym(f, "fmi2SetReal");
-    *(void **)&f->getInteger = sym(f, "fmi2GetInteger");
-    *(void **)&f->setInteger = sym(f, "fmi2SetInteger");
-    *(void **)&f->getBoolean = sym(f, "fmi2GetBoolean");
-    *(void **)&f->setBoolean = sym(f, "fmi2SetBoolean");
-    *(void **)&f->setString = sym(f, "fmi2SetString");
-    *(void **)&f->doStep = sym(f, "fmi2DoStep");
-    f->c = f->instantiate(f->id, fmi2CoSimulation, guid, uri, &callbacks, 0, 0);
-    if (!f->c) {
-        fprintf(stderr, "fmi2_loop: fmi2Instantiate of %s failed\n", f->id);
-        printf("FAILED fmi2Instantiate %s\n", f->id);
-        exit(2);
-    }
+    f->c = host_instantiate(&f->api, f->api.id, 0);
     for (k = 0; k < n_settings; k++)
         if (&fmus[settings[k].fmu] == f) apply_setting(&settings[k]);
-    check(f->setupExperiment(f->c, 0, 0.0, 0.0, 0, 0.0), "fmi2SetupExperiment", f, 0.0);
-    check(f->enterInit(f->c), "fmi2EnterInitializationMode", f, 0.0);
-    check(f->exitInit(f->c), "fmi2ExitInitializationMode", f, 0.0);
+    host_initialize(&f->api, f->c, NULL);
 }
 
 /* the value of a variable as a double (Integer and Boolean converted) */
@@ -317,11 +177,11 @@ static double get(Fmu *f, char type, fmi2ValueReference vr, double t) {
     fmi2Real r;
     fmi2Integer i;
     if (type == 'r') {
-        check(f->getReal(f->c, &vr, 1, &r), "fmi2GetReal", f, t);
+        host_check(f->api.getReal(f->c, &vr, 1, &r), "fmi2GetReal", &f->api, t);
         return r;
     }
-    check(type == 'i' ? f->getInteger(f->c, &vr, 1, &i) : f->getBoolean(f->c, &vr, 1, &i),
-          type == 'i' ? "fmi2GetInteger" : "fmi2GetBoolean", f, t);
+    host_check(type == 'i' ? f->api.getInteger(f->c, &vr, 1, &i) : f->api.getBoolean(f->c, &vr, 1, &i),
+               type == 'i' ? "fmi2GetInteger" : "fmi2GetBoolean", &f->api, t);
     return type == 'b' ? (double)(i != 0) : (double)i;
 }
 
@@ -344,17 +204,18 @@ static double step(int to, double t, double h) {
         if (l->to != to) continue;
         if (l->type == 'r') {
             fmi2Real v = get(src, 'r', l->from_vr, t);
-            check(f->setReal(f->c, &l->to_vr, 1, &v), "fmi2SetReal", f, t);
+            host_check(f->api.setReal(f->c, &l->to_vr, 1, &v), "fmi2SetReal", &f->api, t);
         } else {
             fmi2Integer v = (fmi2Integer)get(src, l->type, l->from_vr, t);
-            check(l->type == 'i' ? f->setInteger(f->c, &l->to_vr, 1, &v) : f->setBoolean(f->c, &l->to_vr, 1, &v),
-                  l->type == 'i' ? "fmi2SetInteger" : "fmi2SetBoolean", f, t);
+            host_check(l->type == 'i' ? f->api.setInteger(f->c, &l->to_vr, 1, &v)
+                                      : f->api.setBoolean(f->c, &l->to_vr, 1, &v),
+                       l->type == 'i' ? "fmi2SetInteger" : "fmi2SetBoolean", &f->api, t);
         }
     }
     t0 = seconds();
-    st = f->doStep(f->c, t, h, 1);
+    st = f->api.doStep(f->c, t, h, 1);
     elapsed = seconds() - t0;
-    check(st, "fmi2DoStep", f, t);
+    host_check(st, "fmi2DoStep", &f->api, t);
     return elapsed;
 }
 
@@ -398,8 +259,7 @@ int main(int argc, char **argv) {
         a++;
         if (!strcmp(opt, "--fmu")) {
             if (n_fmus == MAX_FMUS) usage("too many FMUs");
-            if (!realpath(arg, fmus[n_fmus].dir)) usage("an FMU folder does not exist");
-            n_fmus++;
+            fmus[n_fmus++].dir = arg;
         } else if (!strcmp(opt, "--set")) {
             if (n_settings == MAX_SETS) usage("too many --set options");
             parse_setting(arg, &settings[n_settings++]);
@@ -457,9 +317,8 @@ int main(int argc, char **argv) {
     wall = seconds() - t0;
 
     for (i = 0; i < n_fmus; i++) {
-        check(fmus[i].terminate(fmus[i].c), "fmi2Terminate", &fmus[i], (double)n * h);
-        fmus[i].freeInstance(fmus[i].c);
-        dlclose(fmus[i].lib);
+        host_finish(&fmus[i].api, fmus[i].c, (double)n * h);
+        host_unload(&fmus[i].api);
     }
     if (out) write_csv(out, rows, n + 1);
     free(rows);
