@@ -45,6 +45,7 @@ from machine import machine, publish  # benchmarks/machine.py, beside this scrip
 
 from fmu_src.scenario import Scenario
 from orchestrator.api import run
+from orchestrator.check.hosts import compile_command, compiler
 from orchestrator.cosim import packaging
 from orchestrator.results import POSE, REFERENCE, read_csv
 from orchestrator.summary import mpc_solve_times
@@ -61,12 +62,12 @@ CONFIGS = ("in_process", "python_fmpy", "native_fmpy", "native_c_master")
 
 
 def _cc(source: Path, exe: Path) -> Path:
-    """Compile a C tool of the tests or benchmarks with -Wall -Wextra; its warnings are an error here too."""
-    import fmpy
-
-    cmd = [os.environ.get("CC") or "cc", "-O2", "-Wall", "-Wextra", f"-I{Path(fmpy.__file__).parent / 'c-code'}",
-           "-o", str(exe), str(source), "-ldl"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
+    """Compile a C host of the tests or benchmarks with the hosts' helper (``orchestrator.check.hosts``), -Wall
+    -Wextra; its warnings are an error here too."""
+    cc = compiler()
+    if cc is None:
+        raise SystemExit(f"no C compiler: {os.environ.get('CC') or 'cc'!r} not found (set CC)")
+    proc = subprocess.run(compile_command(cc, source, exe), capture_output=True, text=True)
     if proc.returncode != 0 or proc.stderr:
         raise SystemExit(f"compiling {source} failed or warned:\n{proc.stderr}")
     return exe

@@ -5,14 +5,13 @@ back from its standard output (``loop_figures``)."""
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
 from pathlib import Path
 
 import pytest
 from fmpy import read_model_description
 
-from orchestrator.check.hosts import empty_environment
+from orchestrator.check.hosts import compile_command, compiler, empty_environment
 from fmu_src.law import DIAGNOSTIC_NAMES
 from fmu_src.systems.loop import COMMANDS, CONNECTIONS, ELEMENTS, POSE, REFERENCE, SEQUENTIAL_ORDER
 
@@ -24,14 +23,14 @@ COLUMN_SOURCES = {**{n: "plant" for n in POSE}, **{n: "reference" for n in REFER
 
 
 def compile_loop(folder: Path) -> Path:
-    """Compile the C loop master with ``$CC`` or ``cc``, ``-Wall -Wextra`` warning-free; fail the test otherwise."""
-    name = os.environ.get("CC") or "cc"
-    cc = shutil.which(name)
+    """Compile the C loop master with ``$CC`` or ``cc`` and the hosts' helper
+    (``orchestrator.check.hosts.compile_command``), ``-Wall -Wextra`` warning-free; fail the test otherwise."""
+    cc = compiler()
     if cc is None:
-        pytest.fail(f"no C compiler: {name!r} not found (set CC); the C loop master cannot run")
+        pytest.fail(f"no C compiler: {os.environ.get('CC') or 'cc'!r} not found (set CC); the C loop master cannot "
+                    "run")
     exe = folder / "fmi2_loop"
-    proc = subprocess.run([cc, "-O2", "-Wall", "-Wextra", "-o", str(exe), str(SOURCE), "-ldl"],
-                          capture_output=True, text=True)
+    proc = subprocess.run(compile_command(cc, SOURCE, exe), capture_output=True, text=True)
     if proc.returncode != 0 or proc.stderr:
         pytest.fail(f"compiling {SOURCE.name} failed or warned:\n{proc.stderr}")
     return exe

@@ -77,20 +77,22 @@ def dummy_fmu_dir(dummy_fmu, tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="session")
 def fmi2_host(tmp_path_factory) -> Path:
-    """``tests/host/fmi2_host.c`` compiled with ``$CC`` or ``cc`` (see its header for usage).
+    """``tests/host/fmi2_host.c`` compiled with ``$CC`` or ``cc`` and the hosts' helper
+    (``orchestrator.check.hosts.compile_command``; see its header for usage), warning-free.
 
     A missing compiler fails the tests that need the host: building the FMUs needs one anyway, and a
     skipped non-Python-host check would hide a defect.
     """
-    name = os.environ.get("CC") or "cc"
-    cc = shutil.which(name)
+    from orchestrator.check.hosts import compile_command, compiler
+
+    cc = compiler()
     if cc is None:
-        pytest.fail(f"no C compiler: {name!r} not found (set CC); the C FMI host tests cannot run")
+        pytest.fail(f"no C compiler: {os.environ.get('CC') or 'cc'!r} not found (set CC); the C FMI host tests "
+                    "cannot run")
     exe = tmp_path_factory.mktemp("host") / "fmi2_host"
-    proc = subprocess.run([cc, "-O2", "-Wall", "-o", str(exe), str(TESTS / "host" / "fmi2_host.c"), "-ldl"],
-                          capture_output=True, text=True)
-    if proc.returncode != 0:
-        pytest.fail(f"compiling tests/host/fmi2_host.c failed:\n{proc.stderr}")
+    proc = subprocess.run(compile_command(cc, TESTS / "host" / "fmi2_host.c", exe), capture_output=True, text=True)
+    if proc.returncode != 0 or proc.stderr:
+        pytest.fail(f"compiling tests/host/fmi2_host.c failed or warned:\n{proc.stderr}")
     return exe
 
 
