@@ -274,6 +274,36 @@ def test_guid_is_content_derived_and_checked(fmus, fmu_dirs, tmp_path):
     assert "GUID does not match" in messages[-1], messages
 
 
+def test_instantiate_reads_the_resource_uri_and_names_as_the_pythonfmu_shim_does(fmu_dirs, tmp_path):
+    """The checks of fmuResourceLocation and instanceName are the shim's (fmu_src/fmi/fmi2_guard.c, compiled into
+    both kinds): a folder whose URI needs escapes is found, and each bad argument is refused in the words
+    tests/test_fmi_plumbing.py expects of the pythonfmu FMUs, after the layer's "fmi2Instantiate: "."""
+    plant = fmu_dirs["UnicyclePlant"]
+    escaped = tmp_path / "per%cent+plus n\u00e4me" / "plant"
+    shutil.copytree(plant, escaped)
+    messages = []
+    callbacks = fmi2_callbacks(lambda env, instance, status, category, message: messages.append(message.decode()))
+    lib = ctypes.CDLL(str(escaped / "binaries" / "linux64" / "UnicyclePlant.so"))
+    lib.fmi2Instantiate.restype = ctypes.c_void_p
+    lib.fmi2FreeInstance.argtypes = [ctypes.c_void_p]
+    guid = read_model_description(str(plant)).guid.encode()
+    uri = (escaped / "resources").as_uri().encode()
+    assert b"%25" in uri and b"%C3%A4" in uri
+    instance = lib.fmi2Instantiate(b"x", 1, guid, uri, ctypes.byref(callbacks), 0, 0)
+    assert instance is not None, messages
+    lib.fmi2FreeInstance(instance)
+    refused = {(b"x", b"file:///nonexistent/resources"): "fmuResourceLocation does not name an existing folder (the "
+                                                          "FMU's resources)",
+               (b"x", b"http://example.org/r"): "fmuResourceLocation must be a file URI (file:///...)",
+               (b"x", b"file:///tmp/%zz"): "fmuResourceLocation has an invalid %-escape",
+               (b"x", b"file:///a%00b"): "fmuResourceLocation has an invalid %-escape",
+               (b"x", b"file:///\xc3\x28"): "fmuResourceLocation must be valid UTF-8",
+               (b"\xed\xa0\x80", uri): "instanceName must be valid UTF-8"}
+    for (name, location), words in refused.items():
+        assert lib.fmi2Instantiate(name, 1, guid, location, ctypes.byref(callbacks), 0, 0) is None, location
+        assert messages[-1] == f"fmi2Instantiate: {words}", (location, messages[-1])
+
+
 # ------------------------------------------------------------------ FMU state blobs
 HEADER, CHECKSUM_AT = 100, 92
 
