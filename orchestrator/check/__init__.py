@@ -1,7 +1,7 @@
 """``unicycle-cosim check``: FMI 2.0 compliance checks on any FMU, as a matrix of checks by FMU.
 
-A product of its own inside the orchestrator, its modules importing one way (``outcome`` <- ``report``, ``hosts``
-<- ``compliance``):
+A product of its own inside the orchestrator.  Its modules import one way: ``compliance`` imports ``hosts`` and
+``report``, which import ``outcome``, which imports nothing of the package; ``runs`` runs alone in its child:
 
 ``outcome``
     what a check ends with (``Outcome``: pass, FAIL or skip with its lines) and the ``Report`` of one FMU;

@@ -1,4 +1,5 @@
-"""``unicycle-cosim check``: FMI 2.0 compliance checks on any FMU, as a matrix of checks by FMU.
+"""The checks of ``unicycle-cosim check`` (``orchestrator.check``): FMI 2.0 compliance of any FMU, as a matrix of
+checks by FMU.
 
 An FMU is an ``.fmu`` archive or, as fmpy accepts, a folder holding an extracted FMU.  Each FMU gets every check
 of ``CHECKS`` (and of ``HOST_CHECKS`` with ``hosts``), each ending ``pass``, ``FAIL`` with one line per problem,
