@@ -98,7 +98,8 @@ def test_container_fmu_in_fmpy_equals_gauss_seidel(container_run, gauss_seidel, 
 
 
 def test_container_fmu_passes_check_in_every_host(product_fmu_dir):
-    from orchestrator.check.compliance import FAIL, SKIP, check_matrix
+    from orchestrator.check.compliance import check_matrix
+    from orchestrator.check.outcome import FAIL, SKIP
 
     report = check_matrix(product_fmu_dir / "UnicycleLoop.fmu", hosts=True)
     assert report.problems == []
