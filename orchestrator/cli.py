@@ -21,8 +21,8 @@ FMU passed, 1 when one or more have problems (their number on stderr), 2 for a b
 may not be written (refused before any check), 125 when the checks ran but the file system refused to write the
 JUnit file (a full disk), 130/143 when stopped (``orchestrator.check``).  A write the file system refuses (a full
 disk) is exit 1 for the other commands, one line naming the output and the file.  Errors are one line on stderr.
-Progress goes to stderr (none with ``--quiet``): the FMU build as one step ("building the FMUs into D/ ... done in 7.9 s"), then a bar with the
-simulated time, its rate (simulated seconds per wall-clock second) and the time left.
+Progress goes to stderr (none with ``--quiet``): the FMU build as one step ("building the FMUs into D/ ... done in
+7.9 s"), then a bar with the simulated time, its rate (simulated seconds per wall-clock second) and the time left.
 
 Start-up: this module imports only the standard library; ``main`` installs the signal handlers before anything
 else, then the parser imports numpy (and nothing heavy), and each sub-command imports what it needs (cvxpy, casadi,

@@ -315,4 +315,3 @@ refused:
     d->values = NULL;
     return 1;
 }
-
