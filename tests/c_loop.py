@@ -83,9 +83,9 @@ def loop_arguments(fmu_dirs: dict[str, Path], steps: int, dt: float, out: Path,
 def run_loop(exe: Path, fmu_dirs: dict[str, Path], steps: int, dt: float, out: Path,
              settings: dict[str, dict] | None = None, wrapper: tuple[str, ...] = (),
              columns=None) -> subprocess.CompletedProcess:
-    """Run the C loop master with an empty environment (``orchestrator.check.hosts.empty_environment``: ``env -i`` keeping
-    only PATH and the CPU-feature settings of this machine); ``settings`` and ``columns`` as in ``loop_arguments``;
-    ``wrapper`` is a command that runs it (e.g. ``("chrt", "--fifo", "50")``)."""
+    """Run the C loop master with an empty environment (``orchestrator.check.hosts.empty_environment``: ``env -i``
+    keeping only PATH and the CPU-feature settings of this machine); ``settings`` and ``columns`` as in
+    ``loop_arguments``; ``wrapper`` is a command that runs it (e.g. ``("chrt", "--fifo", "50")``)."""
     return subprocess.run([*empty_environment(), *wrapper, str(exe),
                            *loop_arguments(fmu_dirs, steps, dt, out, settings, columns)],
                           capture_output=True, text=True, timeout=1800)
