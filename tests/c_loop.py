@@ -5,14 +5,13 @@ back from its standard output (``loop_figures``)."""
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
 from pathlib import Path
 
 import pytest
 from fmpy import read_model_description
 
-from orchestrator.hosts import empty_environment
+from orchestrator.check.hosts import compile_command, compiler, empty_environment
 from fmu_src.law import DIAGNOSTIC_NAMES
 from fmu_src.systems.loop import COMMANDS, CONNECTIONS, ELEMENTS, POSE, REFERENCE, SEQUENTIAL_ORDER
 
@@ -24,14 +23,14 @@ COLUMN_SOURCES = {**{n: "plant" for n in POSE}, **{n: "reference" for n in REFER
 
 
 def compile_loop(folder: Path) -> Path:
-    """Compile the C loop master with ``$CC`` or ``cc``, ``-Wall -Wextra`` warning-free; fail the test otherwise."""
-    name = os.environ.get("CC") or "cc"
-    cc = shutil.which(name)
+    """Compile the C loop master with ``$CC`` or ``cc`` and the hosts' helper
+    (``orchestrator.check.hosts.compile_command``), ``-Wall -Wextra`` warning-free; fail the test otherwise."""
+    cc = compiler()
     if cc is None:
-        pytest.fail(f"no C compiler: {name!r} not found (set CC); the C loop master cannot run")
+        pytest.fail(f"no C compiler: {os.environ.get('CC') or 'cc'!r} not found (set CC); the C loop master cannot "
+                    "run")
     exe = folder / "fmi2_loop"
-    proc = subprocess.run([cc, "-O2", "-Wall", "-Wextra", "-o", str(exe), str(SOURCE), "-ldl"],
-                          capture_output=True, text=True)
+    proc = subprocess.run(compile_command(cc, SOURCE, exe), capture_output=True, text=True)
     if proc.returncode != 0 or proc.stderr:
         pytest.fail(f"compiling {SOURCE.name} failed or warned:\n{proc.stderr}")
     return exe
@@ -84,9 +83,9 @@ def loop_arguments(fmu_dirs: dict[str, Path], steps: int, dt: float, out: Path,
 def run_loop(exe: Path, fmu_dirs: dict[str, Path], steps: int, dt: float, out: Path,
              settings: dict[str, dict] | None = None, wrapper: tuple[str, ...] = (),
              columns=None) -> subprocess.CompletedProcess:
-    """Run the C loop master with an empty environment (``orchestrator.hosts.empty_environment``: ``env -i`` keeping
-    only PATH and the CPU-feature settings of this machine); ``settings`` and ``columns`` as in ``loop_arguments``;
-    ``wrapper`` is a command that runs it (e.g. ``("chrt", "--fifo", "50")``)."""
+    """Run the C loop master with an empty environment (``orchestrator.check.hosts.empty_environment``: ``env -i``
+    keeping only PATH and the CPU-feature settings of this machine); ``settings`` and ``columns`` as in
+    ``loop_arguments``; ``wrapper`` is a command that runs it (e.g. ``("chrt", "--fifo", "50")``)."""
     return subprocess.run([*empty_environment(), *wrapper, str(exe),
                            *loop_arguments(fmu_dirs, steps, dt, out, settings, columns)],
                           capture_output=True, text=True, timeout=1800)
