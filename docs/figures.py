@@ -247,7 +247,8 @@ def variants(runs: Runs) -> list[str]:
         ("error norm < 0.01 from [s]", lambda r: never(r.summary["tracking"]["settling_time_0.01"])),
         ("final error norm (e1 unwrapped in the paper variants)",
          lambda r: f"{r.summary['tracking']['final_error_norm']:.6e}"),
-        ("final position error sqrt(e2^2 + e3^2) [m]", lambda r: f"{r.summary['tracking']['final_position_error']:.3g}"),
+        ("final position error sqrt(e2^2 + e3^2) [m]",
+         lambda r: f"{r.summary['tracking']['final_position_error']:.3g}"),
         ("RMS step change v, w over the last 10 s",
          lambda r: f"{r.summary['actuation']['rms_step_change_v_last_10s']:.2g}, "
                    f"{r.summary['actuation']['rms_step_change_omega_last_10s']:.2g}"),
@@ -271,7 +272,8 @@ def variant_timings(runs: Runs) -> list[str]:
             return "none solved"
         return " / ".join(f"{1e3 * m[k]:.2f}" for k in ("solve_time_median_s", "solve_time_p95_s", "solve_time_max_s"))
 
-    rows = [["MPC solve median / p95 / max [ms] (all calls, failed ones included)", *(solves(r.summary) for r in results)],
+    rows = [["MPC solve median / p95 / max [ms] (all calls, failed ones included)",
+             *(solves(r.summary) for r in results)],
             ["wall time of the 40 s run [s]", *(f"{r.summary['wall_time_s']:.2f}" for r in results)],
             ["design time [s]", *(f"{r.design.design_time_s:.2f}" for r in results)]]
     return [measured("variant-timings", "one in-process run of each column", before), "",
@@ -354,7 +356,8 @@ def campaign(runs: Runs) -> list[str]:
     params = (f"`unicycle-cosim sweep default --workers 2{' --cases 4' if runs.tiny else ''}`, {chosen.cases} "
               f"cases of {chosen.stop_time:g} s, {doc['run']['wall_time_s'] / 60:.1f} min; rates with 95 % Wilson "
               f"intervals")
-    return [measured("campaign", params, before, runs.tiny), "", *table(["figure", "measured"], _campaign_rows(doc, rows)),
+    return [measured("campaign", params, before, runs.tiny), "",
+            *table(["figure", "measured"], _campaign_rows(doc, rows)),
             "", "The cases that are not ok (their reproducers are in the campaign folder's `reproducers/`):", "",
             *_missed(rows)]
 
@@ -368,11 +371,12 @@ def sweep_speed(runs: Runs) -> list[str]:
     rows = []
     for k, r in enumerate(report["rounds"], 1):
         q = r["ratios"]
-        rows.append([str(k), f"{q['parallel_efficiency_2_vs_1']:.2f}", f"{q['parallel_efficiency_2_vs_1_whole_call']:.2f}",
+        rows.append([str(k), f"{q['parallel_efficiency_2_vs_1']:.2f}",
+                     f"{q['parallel_efficiency_2_vs_1_whole_call']:.2f}",
                      f"{q['control_speedup_2_vs_1']:.2f}", f"{q['dask_overhead_per_case_s']:.2f}",
                      f"{q['loop_per_case_s']:.2f}",
                      f"{r['two_workers']['wall_time_s'] - r['two_workers']['cases_wall_s']:.1f}"])
-    header = ["round", "parallel efficiency, 2 workers vs 1 (cases)", "the same, whole call (goal >= 0.85)",
+    header = ["round", "parallel efficiency, 2 workers vs 1, cases (goal >= 0.85)", "the same, whole call",
               "control: 8 pure-Python tasks, speed-up 2 vs 1", "Dask cost per case, 1 worker vs a plain loop [s]",
               "plain loop per case [s]", "sweep time outside the cases, 2 workers [s]"]
     return [measured("sweep-speed", f"`python benchmarks/bench_sweep.py {' '.join(args)}`", before, runs.tiny), "",
@@ -414,7 +418,8 @@ def speed(runs: Runs) -> list[str]:
          "; ".join(f"{case} " + " / ".join(f"{1e3 * loads[(case, t)]:.1f}" for t in sorted(
              t for k, t in loads if k == case)) for case in cases), "well under 1 s"],
     ]
-    return [measured("speed", f"each benchmark with `--repeat {repeat}`; ranges over the repetitions", before, runs.tiny),
+    return [measured("speed", f"each benchmark with `--repeat {repeat}`; ranges over the repetitions", before,
+                     runs.tiny),
             "", *table(["figure", "command", "measured", "target"], rows)]
 
 
@@ -437,6 +442,10 @@ def native(runs: Runs) -> list[str]:
          f"{1e3 * mpc['median']:.3f} / {1e3 * mpc['p95']:.3f} / {1e3 * mpc['max']:.3f}",
          f"p95 <= {1e3 * t['mpc_p95_s_max']:g} ms ({met(t['mpc_p95_met'])}), max <= {1e3 * t['mpc_max_s_max']:g} ms "
          f"({met(t['mpc_max_met'])})"],
+        ["native controller `fmi2DoStep` in feedback mode / at an MPC instant, median [us] "
+         "(`benchmarks/native_step.c`)",
+         f"{r['native_controller_step']['feedback']['do_step_us']['median']:.2f} / "
+         f"{r['native_controller_step']['mpc_instant']['do_step_us']['median']:.0f}", "-"],
         ["worst controller `fmi2DoStep` seen by the C master, by scheduler [ms]",
          ", ".join(f"{name} {1e3 * w['max_s']:.2f}" for name, w in worst.items()),
          f"< {1e3 * t['worst_controller_do_step_s_max']:g} ms ({met(t['worst_controller_do_step_met'])})"],
@@ -466,7 +475,7 @@ def mpc_campaign(runs: Runs) -> list[str]:
              *table(["figure", "rti (default)", "ipopt", "rti against ipopt"],
                     [[line["figure"], _cell(line["rti"]), _cell(line["ipopt"]), line["verdict"]]
                      for line in r["comparison"]])]
-    lines += ["", f"C loop master, native FMUs, {w['cases_run']} cases: worst controller `fmi2DoStep` "
+    lines += ["", f"C loop master, native FMUs, cases run: {w['cases_run']}; worst controller `fmi2DoStep` "
                   f"{1e3 * w['worst_controller_do_step_s']:.3f} ms (case {w['worst_case']})."]
     return lines
 

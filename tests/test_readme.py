@@ -288,7 +288,7 @@ def test_relative_links_point_into_the_repository(page):
         assert target.is_relative_to(ROOT), f"{_name(page)}: the link {link} leaves the repository"
         assert target.exists(), f"{_name(page)}: the link {link} names nothing ({target})"
         if anchor:
-            assert target.suffix == ".md", f"{_name(page)}: the link {link} has an anchor into a file that is not a page"
+            assert target.suffix == ".md", f"{_name(page)}: the link {link}: an anchor into a file that is no page"
             assert anchor in anchors(target.read_text(encoding="utf-8")), \
                 f"{_name(page)}: the link {link}: {target.relative_to(ROOT)} has no heading #{anchor}"
 
