@@ -40,16 +40,27 @@ ROOT = Path(__file__).resolve().parent.parent
 # the benchmarks' helpers and the seeded random cases of the tests, as the benchmarks import them
 sys.path[:0] = [str(ROOT / "benchmarks"), str(ROOT / "tests")]
 
+from bench_native import extract  # noqa: E402  benchmarks/bench_native.py
+from c_loop import compile_loop, run_loop  # noqa: E402  tests/c_loop.py
 from cases import random_case  # noqa: E402  tests/cases.py
+from engines import CONTROLLER_COLUMNS, align, jacobi_on, libcosim_run, max_differences  # noqa: E402  tests/engines.py
+from fmpy import simulate_fmu  # noqa: E402
+from fmpy.ssp.simulation import simulate_ssp  # noqa: E402
+from libcosimpy.CosimExecution import CosimExecution  # noqa: E402
+from libcosimpy.CosimLogging import CosimLogLevel, log_output_level  # noqa: E402
 from machine import machine  # noqa: E402  benchmarks/machine.py
 
 from fmu_src.design import PUBLISHED, design  # noqa: E402
 from fmu_src.polytope import sinc_minimum  # noqa: E402
 from fmu_src.scenario import Scenario  # noqa: E402
+from fmu_src.systems.loop import OUTPUTS, REFERENCE  # noqa: E402
 from orchestrator.api import run  # noqa: E402
+from orchestrator.campaign import load as load_campaign  # noqa: E402
+from orchestrator.cosim import DEFAULT_FMU_DIRS  # noqa: E402
+from orchestrator.results import COLUMNS, read_csv  # noqa: E402
+from orchestrator.summary import summarise  # noqa: E402
+from orchestrator.sweep import sweep  # noqa: E402
 
-#: the pages that may hold blocks, relative to the repository (or to ``--pages``)
-PAGES = ("README.md", "docs")
 MARKER = re.compile(r"(<!-- figures:(?P<name>[a-z0-9-]+) -->\n)(?P<body>.*?)(?=<!-- /figures -->)", re.S)
 VARIANTS = ("corrected", "paper", "paper-published")
 
@@ -294,6 +305,98 @@ def hosts(runs: Runs) -> list[str]:
                      before), "", "```text", *(line.rstrip() for line in lines[start:] if line.strip()), "```"]
 
 
+def _largest_difference(got: np.ndarray, ref: np.ndarray, columns=COLUMNS) -> str:
+    return f"{max(max_differences(got, ref, columns).values()):.3g}"
+
+
+def _settling(s: dict) -> str:
+    return f"{never(s['tracking']['settling_time_0.05'])} / {never(s['tracking']['settling_time_0.01'])} s"
+
+
+def engines(runs: Runs) -> list[str]:
+    """docs/other-tools.md: the 40 s corrected paper run in other engines against the orchestrator's masters, with
+    ``tests/engines.py``'s alignment (row k: the pose at t_k and the command computed from it)."""
+    before = machine()
+    log_output_level(CosimLogLevel.ERROR)
+    gs, ja = runs.result(engine="fmpy"), runs.result(engine="fmpy", master="jacobi")  # builds the FMUs if needed
+    folder = runs.fmu_dir or DEFAULT_FMU_DIRS["python"]
+    sc, dt = runs.paper, runs.paper.step_size
+    n = round(sc.stop_time / dt)
+
+    def summary(signals: np.ndarray) -> dict:
+        return summarise(signals, sc, "corrected", "engine", 0.0, dt)
+
+    def same_summary(a: dict, b: dict) -> bool:
+        drop = ("wall_time_s", "engine", "master")
+        strip = lambda s: {k: v for k, v in s.items() if k not in drop and k != "mpc"}  # noqa: E731
+        mpc = lambda s: {k: v for k, v in s["mpc"].items() if not k.startswith("solve_time")}  # noqa: E731
+        return strip(a) == strip(b) and mpc(a) == mpc(b)
+
+    with tempfile.TemporaryDirectory(prefix="figures-engines-") as tmp:
+        tmp = Path(tmp)
+        dirs = extract(folder, tmp / "extracted")
+        proc = run_loop(compile_loop(tmp), dirs, n, dt, tmp / "loop.csv")
+        if proc.returncode != 0:
+            raise RuntimeError(f"the C loop master failed: {proc.stderr[-2000:]}")
+        c_loop = read_csv(tmp / "loop.csv")
+        outputs = [name for _, name in OUTPUTS]
+        res = simulate_fmu(str(folder / "UnicycleLoop.fmu"), stop_time=(n + 1) * dt, step_size=dt,
+                           output_interval=dt, output=outputs)
+        container = align(np.arange(n + 2) * dt, res)
+        osp = libcosim_run(CosimExecution.from_osp_config_file(str(folder / "OspSystemStructure.xml")), n, dt)
+        ssp = libcosim_run(CosimExecution.from_ssp_file(str(folder / "UnicycleLoop.ssp")), n, dt)
+        k = np.arange(n + 2)
+        clock = k * 1_000_000 / 1e9
+        on_libcosim_clock = jacobi_on({name: folder / f"{name}.fmu" for name in dirs}, clock, tmp / "jacobi")
+        fmpy_ssp = simulate_ssp(str(folder / "UnicycleLoop.ssp"), stop_time=sc.stop_time, step_size=dt)
+    ssp_rows = np.zeros(len(fmpy_ssp), dtype=ja.signals.dtype)
+    ssp_rows["time"] = np.arange(len(fmpy_ssp)) * dt
+    for name in COLUMNS[1:]:
+        column = fmpy_ssp[f"controller.{name}"].astype(float)
+        ssp_rows[name] = column if name in CONTROLLER_COLUMNS else np.concatenate([[0.0], column[:-1]])
+
+    both = gs.signals.copy()  # the container's summary needs only its outputs: the others are 0 in both
+    for name in set(COLUMNS) - {"time", *outputs}:
+        both[name] = 0
+    t = ja.signals["time"]
+    state = ("x", "y", "theta", *CONTROLLER_COLUMNS[:5])
+    windows = [_largest_difference(osp[(t >= a) & (t < b)], ja.signals[(t >= a) & (t < b)], state)
+               for a, b in ((0.0, 10.0), (10.0, 20.0), (20.0, sc.stop_time + dt))]
+    s_osp, s_ja, s_ssp = summary(osp), summary(ja.signals), summary(ssp_rows)
+    rel = abs(s_osp["tracking"]["final_error_norm"] / s_ja["tracking"]["final_error_norm"] - 1)
+    same_mpc = all(np.array_equal(osp[c], ja.signals[c]) for c in ("mode", "mpc_calls", "mpc_failures"))
+    x = s_ssp["constraints"]["x"]
+    drift = np.max(np.abs(fmpy_ssp["time"] - np.arange(len(fmpy_ssp)) * dt))
+    saturated = lambda s: f"{100 * s['actuation']['saturated_fraction_v']:.2f} %"  # noqa: E731
+    rows = [
+        ["C loop master `tests/host/fmi2_loop.c` (three FMUs dlopen-ed, `env -i`)", "Gauss-Seidel",
+         f"largest difference of any column {_largest_difference(c_loop, gs.signals)}; the same summary: "
+         f"{same_summary(summary(c_loop), summary(gs.signals))}"],
+        ["`UnicycleLoop.fmu` in fmpy", "Gauss-Seidel",
+         f"largest difference of any output {_largest_difference(container, gs.signals, ('time', *outputs))}; the "
+         f"same summary: {same_summary(summary(container), summary(both))}"],
+        ["libcosim from `OspSystemStructure.xml`", "Jacobi",
+         f"libcosim's clock differs from k * {dt:g} at {np.count_nonzero(clock[:n + 1] != k[:n + 1] * dt):,} of "
+         f"{n + 1:,} points; the Jacobi master on that clock: largest difference "
+         f"{_largest_difference(on_libcosim_clock, osp, COLUMNS[1:])}; on its own clock: reference "
+         f"{_largest_difference(osp, ja.signals, REFERENCE)}, first 40 rows "
+         f"{_largest_difference(osp[:40], ja.signals[:40])}, MPC at the same instants: {same_mpc}, pose and "
+         f"controller state in 0-10 / 10-20 / 20-40 s: {' / '.join(windows)}; settling {_settling(s_osp)} against "
+         f"{_settling(s_ja)}, final error norm relative difference {rel:.1g}, constraints kept: "
+         f"{s_osp['constraints']['satisfied']}"],
+        ["libcosim from `UnicycleLoop.ssp`", "the OSP run", f"largest difference {_largest_difference(ssp, osp)}"],
+        ["`fmpy.ssp.simulate_ssp` on `UnicycleLoop.ssp`", "Jacobi",
+         f"{len(fmpy_ssp):,} steps, time drift up to {drift:.2g} s; first commands v, omega = "
+         f"{fmpy_ssp['controller.v'][0]:g}, {fmpy_ssp['controller.omega'][0]:g}; x up to "
+         f"{max(abs(x['min']), abs(x['max'])):.3f} m (limit {x['upper']:g}), {x['violations']} samples outside from "
+         f"t = {never(x['first_violation_time'])} s; v saturated {saturated(s_ssp)} of the steps (Jacobi: "
+         f"{saturated(s_ja)}); settling {_settling(s_ssp)} against {_settling(s_ja)}; final error norm relative "
+         f"difference {abs(s_ssp['tracking']['final_error_norm'] / s_ja['tracking']['final_error_norm'] - 1):.1g}"],
+    ]
+    return [measured("engines", "the 40 s corrected paper run in each engine", before), "",
+            *table(["engine", "compared with", "result"], rows)]
+
+
 def _campaign_rows(doc: dict, rows: list[dict]) -> list[list[str]]:
     ran = [r for r in rows if r["outcome"] != "error"]
 
@@ -344,11 +447,8 @@ def _missed(rows: list[dict]) -> list[str]:
 
 def campaign(runs: Runs) -> list[str]:
     """docs/campaigns.md: the default campaign, corrected variant, in-process, on 2 local workers."""
-    from orchestrator.campaign import load
-    from orchestrator.sweep import sweep
-
     before = machine()
-    shipped = load("default")
+    shipped = load_campaign("default")
     chosen = shipped.with_overrides(cases=4) if runs.tiny else shipped
     with tempfile.TemporaryDirectory(prefix="figures-campaign-") as tmp:
         result = sweep(chosen, Path(tmp) / "campaign", workers=2)
@@ -537,6 +637,7 @@ BLOCKS = {b.name: b for b in (
     Block("paper-run", paper_run), Block("jacobi", jacobi), Block("design-numbers", design_numbers),
     Block("variants", variants),
     Block("variant-timings", variant_timings, True), Block("hosts", hosts, True), Block("campaign", campaign, True),
+    Block("engines", engines, True),
     Block("sweep-speed", sweep_speed, True), Block("speed", speed, True), Block("native", native, True),
     Block("mpc-campaign", mpc_campaign, True), Block("other-cpus", other_cpus, True),
     Block("test-suite", test_suite, True),
@@ -546,6 +647,7 @@ CHEAP = tuple(name for name, b in BLOCKS.items() if not b.expensive)
 
 # ----------------------------------------------------------------------------------------------- the pages
 def pages(root: Path) -> list[Path]:
+    """The pages that may hold blocks: README.md and docs/*.md under ``root`` (the repository or ``--pages``)."""
     return [root / "README.md", *sorted((root / "docs").glob("*.md"))]
 
 
