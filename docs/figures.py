@@ -7,7 +7,8 @@
 A page holds each block once, as ``<!-- figures:NAME -->`` ... ``<!-- /figures -->``; the script replaces what lies
 between the two markers and nothing else, so nothing inside a block is typed by hand.
 
-*Cheap* blocks are deterministic: the same code on the same machine gives them to the last character, and
+*Cheap* blocks are deterministic: the same code on the same machine gives them to the last character (and the
+plots they write into docs/figures/ to the last byte), and
 ``tests/test_figures.py`` regenerates them in a copy of the pages and fails when a page differs.  They are rendered
 at the precision the pages promise (times on the 1 ms grid, final error norms to 7 significant digits, the rest to
 at most 4), which the libm and numpy variants of the development notes' "Other CPUs" table do not change.
@@ -25,6 +26,7 @@ import json
 import os
 import re
 import shlex
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -56,9 +58,10 @@ from fmu_src.scenario import Scenario  # noqa: E402
 from fmu_src.systems.loop import OUTPUTS, REFERENCE  # noqa: E402
 from orchestrator.api import run  # noqa: E402
 from orchestrator.campaign import load as load_campaign  # noqa: E402
+from orchestrator.plots import plot_all  # noqa: E402
 from orchestrator.cosim import DEFAULT_FMU_DIRS  # noqa: E402
 from orchestrator.results import COLUMNS, read_csv  # noqa: E402
-from orchestrator.summary import summarise  # noqa: E402
+from orchestrator.summary import run_label, summarise  # noqa: E402
 from orchestrator.sweep import sweep  # noqa: E402
 
 MARKER = re.compile(r"(<!-- figures:(?P<name>[a-z0-9-]+) -->\n)(?P<body>.*?)(?=<!-- /figures -->)", re.S)
@@ -106,6 +109,7 @@ class Runs:
 
     fmu_dir: Path | None
     tiny: bool
+    pages: Path = ROOT
 
     def __post_init__(self):
         self._results = {}
@@ -176,7 +180,10 @@ def paper_run(runs: Runs) -> list[str]:
         (f"MPC ({a['mpc']['solver']}) calls / failures, last in charge at",
          lambda s: f"{s['mpc']['calls']} / {s['mpc']['failures']}, {never(s['mpc']['last_mpc_time'])} s"),
     ]
-    return table(["figure", "in-process", "fmpy, Gauss-Seidel"], [[name, f(a), f(b)] for name, f in rows])
+    same = _largest_difference(runs.result(engine="fmpy").signals, runs.result().signals)
+    return table(["figure", "in-process", "fmpy, Gauss-Seidel"], [[name, f(a), f(b)] for name, f in rows] + [
+        ["largest difference of any results.csv column from the in-process run (the measured solve time apart)", "-",
+         same]])
 
 
 def _largest(result, column: str) -> str:
@@ -269,6 +276,28 @@ def variants(runs: Runs) -> list[str]:
         ("MPC last in charge at [s]", lambda r: never(r.summary["mpc"]["last_mpc_time"])),
     ]
     return table(["figure", *(c[0] for c in VARIANT_COLUMNS)], [[name, *(f(r) for r in results)] for name, f in rows])
+
+
+#: the plots of docs/reproduction.md: (variant, heading)
+PLOTTED = (("corrected", "Corrected"), ("paper", "Paper (its equations, honest numbers)"),
+           ("paper-published", "Paper (printed numbers)"))
+
+
+def plots(runs: Runs) -> list[str]:
+    """docs/reproduction.md (and the README's first three): each variant's plots of the in-process paper run, written
+    as ``docs/figures/<variant>_<plot>.png`` by ``orchestrator.plots``, as a run writes them (the same bytes on one
+    machine and matplotlib version)."""
+    folder = runs.pages / "docs" / "figures"
+    lines = []
+    for variant, heading in PLOTTED:
+        r = runs.result(variant)
+        lines += ["", f"### {heading}"] if lines else [f"### {heading}"]
+        with tempfile.TemporaryDirectory(prefix="figures-plots-") as tmp:
+            for path in plot_all(r.signals, r.scenario, tmp, run_label(r.summary)):
+                target = folder / f"{variant}_{path.name}"
+                shutil.copyfile(path, target)
+                lines.append(f"![]({folder.name}/{target.name})")
+    return lines
 
 
 # ----------------------------------------------------------------------------------------------- expensive blocks
@@ -635,11 +664,10 @@ class Block:
 
 BLOCKS = {b.name: b for b in (
     Block("paper-run", paper_run), Block("jacobi", jacobi), Block("design-numbers", design_numbers),
-    Block("variants", variants),
-    Block("variant-timings", variant_timings, True), Block("hosts", hosts, True), Block("campaign", campaign, True),
-    Block("engines", engines, True),
-    Block("sweep-speed", sweep_speed, True), Block("speed", speed, True), Block("native", native, True),
-    Block("mpc-campaign", mpc_campaign, True), Block("other-cpus", other_cpus, True),
+    Block("variants", variants), Block("plots", plots),
+    Block("variant-timings", variant_timings, True), Block("hosts", hosts, True), Block("engines", engines, True),
+    Block("campaign", campaign, True), Block("sweep-speed", sweep_speed, True), Block("speed", speed, True),
+    Block("native", native, True), Block("mpc-campaign", mpc_campaign, True), Block("other-cpus", other_cpus, True),
     Block("test-suite", test_suite, True),
 )}
 CHEAP = tuple(name for name, b in BLOCKS.items() if not b.expensive)
@@ -711,7 +739,8 @@ def main(argv=None) -> int:
         where = locate(args.pages, names)
     except ValueError as exc:
         ap.exit(2, f"figures.py: {exc}\n")
-    regenerate(where, Runs(fmu_dir=args.fmu_dir, tiny=args.tiny), log=lambda s: print(s, file=sys.stderr))
+    regenerate(where, Runs(fmu_dir=args.fmu_dir, tiny=args.tiny, pages=args.pages),
+               log=lambda s: print(s, file=sys.stderr))
     return 0
 
 

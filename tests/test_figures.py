@@ -2,9 +2,10 @@
 
 ``docs/figures.py`` writes every such figure between ``<!-- figures:NAME -->`` and ``<!-- /figures -->``.  This test
 regenerates the cheap blocks (the paper runs in-process and in fmpy, the Jacobi master, the design numbers, the
-variants' runs) in a copy of the pages and compares each page with the repository's, character for character: the
-runs are deterministic to the last bit on one machine, and the blocks are rendered at the precision the pages
-state (docs/development.md, "Figures of the pages").  The expensive blocks (campaign, benchmarks, the test suite)
+variants' runs and their plots) in a copy of the pages and compares each block with the repository's, character
+for character, and each plot of docs/figures/ byte for byte: the runs are deterministic to the last bit on one
+machine, and the blocks are rendered at the precision the pages state (docs/development.md, "Figures of the
+pages").  The expensive blocks (campaign, benchmarks, the test suite)
 are not run here; the test checks that each is in a page, with the line that says how it was measured.
 """
 
@@ -65,6 +66,7 @@ def test_cheap_blocks_are_what_a_fresh_run_gives(tmp_path, product_fmu_dir):
         text = page.read_text(encoding="utf-8")
         blanked[page] = MARKER.sub(lambda m: f"<!-- figures:{m.group(1)} -->\n<!-- /figures -->", text)
         page.write_text(blanked[page], encoding="utf-8")
+    (copy / "docs" / "figures").mkdir()  # the plots block writes the PNG files of the pages here
     fmus = tmp_path / "fmus"
     shutil.copytree(product_fmu_dir, fmus)
     proc = subprocess.run([sys.executable, str(SCRIPT), "--pages", str(copy), "--fmu-dir", str(fmus)], cwd=tmp_path,
@@ -78,6 +80,11 @@ def test_cheap_blocks_are_what_a_fresh_run_gives(tmp_path, product_fmu_dir):
                                               "fresh run", lineterm=""))
         assert fresh[name] == page_blocks[name], (
             f"the figures block {name} differs from a fresh run (python docs/figures.py rewrites it):\n{diff}")
+    pngs = sorted(p.name for p in (copy / "docs" / "figures").iterdir())
+    assert pngs == sorted(p.name for p in (ROOT / "docs" / "figures").iterdir()), "docs/figures/ holds other plots"
+    for name in pngs:
+        assert (copy / "docs" / "figures" / name).read_bytes() == (ROOT / "docs" / "figures" / name).read_bytes(), \
+            f"docs/figures/{name} differs from a fresh run (python docs/figures.py rewrites it)"
 
 
 def test_the_script_replaces_only_what_lies_between_the_markers(tmp_path):
