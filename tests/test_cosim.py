@@ -34,7 +34,6 @@ from plant_model.kinematics import unicycle_rhs
 VARIANT = "corrected"
 STOP, STEP = 40.0, 1e-3
 N = int(round(STOP / STEP))
-COMPARED = ("x", "y", "theta", "v", "omega", "e1", "e2", "e3")
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
@@ -115,7 +114,14 @@ def key_tree(d):
 
 
 # ----------------------------------------------------------------------------------------------- Gauss-Seidel
+def without_measurements(summary: dict) -> dict:
+    """A summary without what is measured (wall and solve times) or names the engine (engine, master, FMU kind)."""
+    return {k: without_measurements(v) if isinstance(v, dict) else v for k, v in summary.items()
+            if not k.startswith(("wall_time", "solve_time")) and k not in ("engine", "master", "fmu_kind")}
+
+
 def test_gauss_seidel_summary_equals_in_process(gs, inproc):
+    """The README's promise: the same run to the last bit, so every figure is equal (not close)."""
     a, b = gs.summary, inproc.summary
     assert (a["engine"], a["master"], b["engine"]) == ("fmpy", "gauss-seidel", "in-process")
     assert a["samples"] == b["samples"] == N + 1
@@ -124,25 +130,18 @@ def test_gauss_seidel_summary_equals_in_process(gs, inproc):
     assert a["constraints"]["satisfied"] is True and b["constraints"]["satisfied"] is True
     for key in ("settling_time_0.05", "settling_time_0.01"):
         assert a["tracking"][key] is not None and b["tracking"][key] is not None
-        assert abs(a["tracking"][key] - b["tracking"][key]) < 5e-4, key  # same sample: equal to the ms
-    assert abs(a["tracking"]["final_error_norm"] - b["tracking"]["final_error_norm"]) < 1e-9
-    assert a["mpc"]["calls"] == b["mpc"]["calls"] > 0
-    assert a["mpc"]["failures"] == b["mpc"]["failures"]
-    assert a["mpc"]["last_mpc_time"] == b["mpc"]["last_mpc_time"]
-    assert a["predictor"]["inclusion_rate"] == b["predictor"]["inclusion_rate"]
+    assert a["mpc"]["calls"] > 0
+    assert without_measurements(a) == without_measurements(b)
 
 
 def test_gauss_seidel_signals_equal_in_process(gs, inproc):
+    """Every column equal, bit for bit (the README's "same run to the last bit"); only the measured solve time
+    differs, and it is positive at the same rows (a solve at the same instants)."""
     a, b = gs.signals, inproc.signals
     assert a.dtype.names == b.dtype.names == COLUMNS
-    np.testing.assert_array_equal(a["time"], b["time"])
-    diffs = {n: float(np.max(np.abs(a[n] - b[n]))) for n in COMPARED}
-    # measured: <= 6e-12 (v, omega), ~1e-14 on the pose and the errors
-    assert max(diffs.values()) < 1e-9, diffs
-    for n in ("x_d", "y_d", "theta_d", "v_d", "omega_d"):
-        assert np.max(np.abs(a[n] - b[n])) < 1e-12, n
-    for n in ("mode", "mpc_status", "mpc_calls", "mpc_failures", "saturated_v", "saturated_omega", "included"):
-        np.testing.assert_array_equal(a[n], b[n], err_msg=n)
+    unequal = [n for n in COLUMNS if n != "mpc_solve_time" and not np.array_equal(a[n], b[n])]
+    assert unequal == [], {n: float(np.max(np.abs(a[n] - b[n]))) for n in unequal}
+    np.testing.assert_array_equal(a["mpc_solve_time"] > 0, b["mpc_solve_time"] > 0)
 
 
 def test_gauss_seidel_plant_applies_the_current_command(gs, paper):

@@ -340,10 +340,26 @@ def test_two_instances_independent(dummy_fmu_dir):
 
 
 def test_instantiate_free_cycles_in_process(dummy_fmu_dir):
+    """Twenty instantiate / initialise / step / free cycles in one process: every cycle is a fresh instance
+    (the same rows as the first, its step counter from 0, nothing logged) and each freed handle is refused (a
+    terminated instance still answers fmi2GetReal; a freed one is no instance any more)."""
+    expected, x, area = [], 0.5, 0.0  # the lag of the dummy model, Euler steps written out: k = 2, u = 1
+    for n in (1, 2, 3):
+        x = x + DT * 2.0 * (1.0 - x)
+        area += x * DT
+        expected.append([x, 0.0, area, float(n)])
     for k in range(20):
         inst = Instance(dummy_fmu_dir, f"c{k}").init(u=1.0)
-        inst.run(3)
+        rows = inst.run(3)
+        np.testing.assert_allclose(rows, expected, rtol=1e-15, atol=0)
+        if k == 0:
+            first = rows
+        assert np.array_equal(rows, first), k
+        assert inst.messages == [], k
+        out = (fmi2Real * 1)()
+        assert inst.fmu.dll.fmi2GetReal(inst.c, (fmi2ValueReference * 1)(Y), ctypes.c_size_t(1), out) == 0, k
         inst.free()
+        assert inst.fmu.dll.fmi2GetReal(inst.c, (fmi2ValueReference * 1)(Y), ctypes.c_size_t(1), out) == 3, k
 
 
 # ----------------------------------------------------------------- errors
@@ -409,10 +425,28 @@ def test_setting_outputs_or_fixed_parameters_late_is_error(dummy_fmu_dir):
 
 
 def test_debug_messages_follow_logging_on(dummy_fmu_dir):
+    """Messages with status OK (the dummy model logs one at initialisation) reach the host's logger only while debug
+    logging is on, as fmi2Instantiate's loggingOn and then fmi2SetDebugLogging set it; errors always do."""
+    setup = (0, "set up: x = 0.5, k = 2.0")
     quiet = Instance(dummy_fmu_dir, logging_on=False).init()
+    assert quiet.messages == []
     quiet.set_raw(U, math.nan)
     assert [s for s, _ in quiet.messages] == [3]  # errors are always delivered
     quiet.free()
+    loud = Instance(dummy_fmu_dir, "loud", logging_on=True).init()
+    assert loud.messages == [setup]
+    loud.fmu.setDebugLogging(False, [])
+    loud.fmu.reset()
+    loud.init()
+    assert loud.messages == [setup]  # nothing new: debug logging is off now
+    loud.set_raw(U, math.nan)
+    assert [s for s, _ in loud.messages] == [0, 3]
+    loud.free()
+    switched = Instance(dummy_fmu_dir, "switched", logging_on=False)
+    switched.fmu.setDebugLogging(True, [])
+    switched.init()
+    assert switched.messages == [setup]
+    switched.free()
 
 
 # --------------------------------------------------------------- bootstrap

@@ -3,6 +3,7 @@
 State ``x`` follows ``x' = k * (u - x)`` (explicit Euler, casadi-evaluated),
 ``y = x`` and ``v = u`` (direct feedthrough), ``n`` counts the steps and
 the internal accumulator ``acc`` integrates ``x`` (exposed as ``area``).
+At initialisation it logs one message with status OK, which a host receives only with debug logging on.
 """
 import casadi
 import numpy as np
@@ -33,6 +34,7 @@ class DummyModel(BaseSlave):
         self.x = np.array([self.x0])
         self.acc = 0.0
         self.y = float(self.x[0])
+        self.log(f"set up: x = {self.x0}, k = {self.k}")  # status OK: a debug message (logging on only)
 
     def model_step(self, t, dt):
         self.x = np.array([float(self.f(self.x[0], self.u, dt))])
