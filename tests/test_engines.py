@@ -2,7 +2,7 @@
 40 s paper scenario (corrected variant), figures from ``orchestrator.summary`` applied to the engine's signals:
 
 * the C loop master ``tests/host/fmi2_loop.c`` (three FMUs dlopen-ed, ``env -i``) and the container FMU
-  ``UnicycleLoop.fmu`` in fmpy: equal to the Gauss-Seidel run to 1e-12;
+  ``UnicycleLoop.fmu`` in fmpy: equal to the Gauss-Seidel run, to the last bit;
 * libcosim (libcosimpy) from ``OspSystemStructure.xml`` and from ``UnicycleLoop.ssp``: the Jacobi master; every
   difference from the orchestrator's Jacobi run is explained with numbers (``test_libcosim_from_the_osp_file``);
 * ``fmpy.ssp.simulate_ssp`` on ``UnicycleLoop.ssp``: it runs, but it is not the Jacobi master; the test shows
@@ -87,8 +87,8 @@ def container_run(product_fmu_dir) -> np.ndarray:
 
 def test_container_fmu_in_fmpy_equals_gauss_seidel(container_run, gauss_seidel, scenario):
     columns = ("time", *(name for _, name in OUTPUTS))
-    diff = max_differences(container_run, gauss_seidel, columns)
-    assert max(diff.values()) <= 1e-12, {k: v for k, v in diff.items() if v > 1e-12}
+    diff = max_differences(container_run, gauss_seidel, columns)  # the same calls on the same FMUs: the same doubles
+    assert max(diff.values()) == 0.0, {k: v for k, v in diff.items() if v > 0.0}
     assert_same_solve_instants(container_run, gauss_seidel)
     # the summary needs only the container's outputs (the columns it has not, u0_1 ... z_upper_3, are 0 in both)
     both = gauss_seidel.copy()
