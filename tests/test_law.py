@@ -1,5 +1,6 @@
 """Tests of fmu_src/law.py: the law class of each variant, input checks, state save/restore (fixed shape, JSON),
-reset, actuator limits and the predictor inclusion."""
+reset, the command against the paper's equations recomputed from the design (tests/commands.py) and the predictor
+inclusion."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import warnings
 
 import numpy as np
 import pytest
+from commands import LawOracle, assert_clipped
 
 from fmu_src.design import VARIANTS, design
 from fmu_src.law import DIAGNOSTIC_NAMES, FEEDBACK, ControlLaw, CorrectedLaw, LawInputError, PaperLaw
@@ -315,38 +317,46 @@ def test_reset_equals_fresh(designs, scenario, ref_samples, variant):
     assert a == b
 
 
-# ----------------------------------------------------------------------------------------------- limits
+# ----------------------------------------------------------------------------------------------- the command
 @pytest.mark.parametrize("variant", VARIANTS)
-def test_commands_within_actuator_sets_in_closed_loop(designs, scenario, ref_samples, variant):
+def test_the_command_is_the_papers_law_clipped(designs, scenario, ref_samples, variant):
+    """1.5 s of the closed loop with the law recomputed beside it from the design's gains (``commands.LawOracle``):
+    errors (2), u0 of the feedback (19) or correction 5, the sliding variable (11), u1 of (13)-(14) or correction 6,
+    and (v, omega) their inversion (5) clipped to V x W with the saturation flags.  The corrected design's speed
+    budget keeps its command inside V x W without the clipping; the paper's law saturates."""
     dt = scenario.step_size
-    law = ControlLaw(designs[variant])
+    law, oracle = ControlLaw(designs[variant]), LawOracle(designs[variant])
     plant = UnicyclePlant(scenario.pose0, scenario.d1, scenario.d2)
-    (vlo, vhi), (wlo, whi) = scenario.v_set, scenario.omega_set
     sat = 0
     for k in range(1500):
         t = k * dt
-        v, w, diag = law.step(t, plant.pose, ref_samples[k], dt)
-        assert vlo <= v <= vhi and wlo <= w <= whi, (t, v, w)
+        pose = plant.pose
+        v, w, diag = law.step(t, pose, ref_samples[k], dt)
+        oracle.check(pose, ref_samples[k], dt, v, w, diag)
+        assert_clipped(v, w, ref_samples[k], diag, scenario.v_set, scenario.omega_set)
         assert all(math.isfinite(x) for x in diag.values())
         sat += diag.saturated_v or diag.saturated_omega
         plant.step(t, dt, v, w)
-    if variant != "corrected":
-        assert sat > 0  # the clamp is exercised: the paper's law saturates
+    if variant == "corrected":
+        assert sat == 0
+    else:
+        assert sat > 0  # the clipping is exercised
 
 
 @pytest.mark.parametrize("variant", VARIANTS)
-def test_commands_within_actuator_sets_on_random_inputs(designs, scenario, variant):
+def test_the_command_on_random_inputs_is_clipped_with_its_flags(designs, scenario, variant):
     law = ControlLaw(designs[variant])
     shape = _shape(law.internal_state())
     rng = np.random.default_rng(2024)
-    (vlo, vhi), (wlo, whi) = scenario.v_set, scenario.omega_set
     dt = 1e-3
+    sat = 0
     for k in range(200):
         pose = rng.uniform(-20, 20, 3)
         ref = (*rng.uniform(-2, 2, 2), rng.uniform(-50, 50), rng.uniform(0.0, 3.0), rng.uniform(-5, 5))
         v, w, diag = law.step(k * dt, pose, ref, dt)
-        assert vlo <= v <= vhi and wlo <= w <= whi
-        assert diag.saturated_v == (not vlo <= ref[3] * math.cos(diag.e[0]) - (diag.u0[1] + diag.u1[1]) <= vhi)
+        assert_clipped(v, w, ref, diag, scenario.v_set, scenario.omega_set)
+        sat += diag.saturated_v + diag.saturated_omega
+    assert sat > 0  # far errors: the clipping is exercised
     assert _shape(law.internal_state()) == shape  # numpy inputs leave no numpy scalars in the state
 
 

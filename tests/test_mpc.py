@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 import pytest
+from commands import assert_clipped
 
 from fmu_src.law import FEEDBACK, MPC, MPC_STATUS_CODES, ControlLaw
 from fmu_src.mpc import IntervalMPC, MPCResult, SlidingMPC
@@ -151,22 +152,23 @@ def test_failed_solve_falls_back_to_feedback_and_is_counted(designs, scenario, m
     plant = UnicyclePlant(scenario.pose0, scenario.d1, scenario.d2)
     dt = scenario.step_size
     K = np.array(d.lmi["K"])
-    (vlo, vhi), (wlo, whi) = scenario.v_set, scenario.omega_set
     for k in range(301):
         t = k * dt
         r = ref.sample(t)
-        v, w, diag = law.step(t, plant.pose, (r.x, r.y, r.theta, r.v, r.omega), dt)
+        rv = (r.x, r.y, r.theta, r.v, r.omega)
+        v, w, diag = law.step(t, plant.pose, rv, dt)
         assert math.isfinite(v) and math.isfinite(w)
-        assert vlo <= v <= vhi and wlo <= w <= whi
+        assert_clipped(v, w, rv, diag, scenario.v_set, scenario.omega_set)
         assert diag.mode == FEEDBACK
         np.testing.assert_allclose(diag.u0, K @ np.array(diag.e), rtol=1e-12, atol=1e-12)
         assert all(math.isfinite(x) for x in diag.values())
         plant.step(t, dt, v, w)
-    # a solve is attempted at every switching instant (e0 is outside E_f): t = 0, 0.05, ..., 0.30
-    assert len(calls) == 7
-    assert diag.mpc_calls == 7 and diag.mpc_failures == 7
+    # a solve is attempted at every switching instant t_i = i h of (18) (e0 is outside E_f): t = 0, 0.05, ..., 0.30
+    instants = len(range(0, 301, round(scenario.application_time / dt)))
+    assert len(calls) == instants == 7
+    assert diag.mpc_calls == instants and diag.mpc_failures == instants
     assert diag.mpc_status == MPC_STATUS_CODES["failed"]
-    assert law.counters["mpc_failures"] == 7
+    assert law.counters["mpc_failures"] == instants
 
 
 def test_one_failure_among_successes(designs, scenario, monkeypatch):
@@ -188,15 +190,17 @@ def test_one_failure_among_successes(designs, scenario, monkeypatch):
     for k in range(200):
         t = k * dt
         r = ref.sample(t)
-        v, w, diag = law.step(t, plant.pose, (r.x, r.y, r.theta, r.v, r.omega), dt)
+        rv = (r.x, r.y, r.theta, r.v, r.omega)
+        v, w, diag = law.step(t, plant.pose, rv, dt)
         assert math.isfinite(v) and math.isfinite(w)
-        assert scenario.v_set[0] <= v <= scenario.v_set[1] and scenario.omega_set[0] <= w <= scenario.omega_set[1]
+        assert_clipped(v, w, rv, diag, scenario.v_set, scenario.omega_set)
         modes.append(diag.mode)
         plant.step(t, dt, v, w)
-    assert modes[:50] == [MPC] * 50
-    assert modes[50:100] == [FEEDBACK] * 50
-    assert modes[100:] == [MPC] * 100
-    assert diag.mpc_failures == 1 and diag.mpc_calls == 4
+    per = round(scenario.application_time / dt)  # steps between switching instants (18): 50
+    assert modes[:per] == [MPC] * per
+    assert modes[per:2 * per] == [FEEDBACK] * per
+    assert modes[2 * per:] == [MPC] * (200 - 2 * per)
+    assert diag.mpc_failures == 1 and diag.mpc_calls == len(range(0, 200, per))
     assert diag.mpc_status == MPC_STATUS_CODES["solved"]
 
 
@@ -322,7 +326,8 @@ def test_rti_on_problem_1_fails_where_its_hard_constraints_are_infeasible(design
         v, w, diag = law.step(k * dt, plant.pose, (r.x, r.y, r.theta, r.v, r.omega), dt)
         assert diag.mode == FEEDBACK
         plant.step(k * dt, dt, v, w)
-    assert len(statuses) == 10 and diag.mpc_failures == 10
+    instants = len(range(0, 500, round(scenario.application_time / dt)))  # t_i = i h of (18) within 0.5 s
+    assert len(statuses) == instants and diag.mpc_failures == instants
 
 
 @pytest.mark.parametrize("solver", ["ipopt", "rti"])
