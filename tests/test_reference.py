@@ -10,12 +10,13 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from conftest import FUZZ_SCALE
 from scipy.optimize import brentq
 
 from fmu_src.reference import Circle, FigureEight, reference_from_dict
+from fmu_src.scenario import MAX_MAGNITUDE, ScenarioError
 
 #: a closed lap of waypoints (kind "table", periodic): its knots at multiples of 2.5 s are >= 3 ms from the
 #: finite-difference points below, where w_d' jumps
@@ -189,22 +190,48 @@ def test_invalid_reference_is_refused_naming_the_field(data, field):
 
 _NUMBERS = st.one_of(st.floats(), st.floats(-2.0, 2.0), st.sampled_from([0.0, 1e-320, 5e-324, 1e308, -1e308, 1e-150]),
                      st.integers(-3, 3))
+#: a case whose signals overflow into NaN bounds (x_d' = -ax wx s(wx t) with ax = 0, wx^2 = inf: 0 * inf)
+OVERFLOWING = {"kind": "figure_eight", "ax": 0.0, "ay": 0.42, "wx": -1e308, "wy": 5e-324, "cx": 1e308, "cy": 0.0}
+
+
+def _assert_usable(rb: dict, horizon: float) -> None:
+    """Bounds a scenario can check: 0 <= v_d_min <= v_d_max, max |w_d| >= 0 (inf where v_d reaches 0), max |x_d|,
+    max |y_d| >= 0 and the times in [0, horizon].  Each comparison is False on NaN, so a NaN bound fails."""
+    assert 0.0 <= rb["v_d_min"] <= rb["v_d_max"], rb
+    assert rb["omega_d_max"] >= 0.0 and rb["x_d_abs_max"] >= 0.0 and rb["y_d_abs_max"] >= 0.0, rb
+    for key in ("t_v_d_min", "t_v_d_max", "t_omega_d_max"):
+        assert 0.0 <= rb[key] <= horizon, (key, rb)
+
+
+def test_the_bounds_oracle_refuses_not_a_number():
+    """The overflowing case gives NaN bounds, which the former oracle ``not v_d_min > v_d_max`` let through."""
+    rb = reference_from_dict(OVERFLOWING).bounds(5.0)
+    assert math.isnan(rb["v_d_min"]) and not rb["v_d_min"] > rb["v_d_max"]
+    with pytest.raises(AssertionError):
+        _assert_usable(rb, 5.0)
 
 
 @settings(max_examples=150 * FUZZ_SCALE, deadline=1000, derandomize=True, database=None,
           suppress_health_check=[HealthCheck.too_slow])
 @given(kind=st.sampled_from(["figure_eight", "circle"]), values=st.lists(_NUMBERS, min_size=6, max_size=6))
-def test_fuzz_any_parameters_give_a_value_error_or_bounds(kind, values):
-    """Huge, tiny, subnormal or non-finite parameters: a ValueError, or bounds computed without any exception."""
+@example(kind="figure_eight", values=[OVERFLOWING[k] for k in ("ax", "ay", "wx", "wy", "cx", "cy")])
+def test_fuzz_any_parameters_give_a_value_error_or_usable_bounds(scenario, kind, values):
+    """Huge, tiny, subnormal or non-finite parameters: within the magnitude any scenario admits, a ValueError naming
+    the reference or usable bounds (no NaN); beyond it (where the signals can overflow into NaN, as
+    ``OVERFLOWING`` does) the scenario refuses the reference, naming it, before any bound is computed."""
     keys = ("ax", "ay", "wx", "wy", "cx", "cy") if kind == "figure_eight" else ("radius", "omega", "phase", "cx",
                                                                                    "cy", "cx")
+    spec = {"kind": kind, **dict(zip(keys, values))}
+    if any(abs(v) > MAX_MAGNITUDE for v in spec.values() if not isinstance(v, str)):
+        with pytest.raises(ScenarioError, match=r"^reference"):
+            scenario.replace(reference=spec)
+        return
     try:
-        ref = reference_from_dict({"kind": kind, **dict(zip(keys, values))})
+        ref = reference_from_dict(spec)
     except ValueError as exc:
         assert str(exc).startswith("reference"), str(exc)
         return
-    rb = ref.bounds(5.0)
-    assert not rb["v_d_min"] > rb["v_d_max"]  # ordered, or not a number when the parameters overflow
+    _assert_usable(ref.bounds(5.0), 5.0)
 
 
 @pytest.mark.parametrize("spec", [{"kind": "figure_eight"}, {"kind": "circle", "radius": 1.2, "omega": -0.35},
