@@ -25,10 +25,12 @@ from fmpy.cross_check import validate_result
 from fmpy.cross_check.validate_vendor_repo import read_csv as cross_check_read_csv
 
 from fmu_src.fmi.package import STAMP, ensure_built, fmu_digests, fmu_paths, is_current
+from fmu_src.law import MPC, ControlLaw
 from fmu_src.scenario import Scenario
 from orchestrator.api import run
 from orchestrator.cosim import FMUError, Slave, simulate
-from orchestrator.results import COLUMNS, read_csv
+from orchestrator.results import COLUMNS, read_csv, to_array
+from plant_model import UnicyclePlant
 from plant_model.kinematics import unicycle_rhs
 
 VARIANT = "corrected"
@@ -150,6 +152,21 @@ def test_gauss_seidel_plant_applies_the_current_command(gs, paper):
     assert euler_residual(gs.signals, paper, lag=1) > 1e-4
 
 
+def test_mpc_calls_follow_the_switching_rule(gs):
+    """The controller FMU's counter mpc_calls grows exactly at the switching instants t_i = i h of (18) where
+    V = e'Pe (correction 5, computed here from the e columns and the design's P) is above the threshold of E_f; the
+    mode column is MPC from each such instant to the next (no solve fails), feedback otherwise."""
+    s, d = gs.signals, gs.design
+    k = np.arange(s.size)
+    instants = k % round(d.mpc["application_time"] / STEP) == 0
+    e = np.column_stack([s["e1"], s["e2"], s["e3"]])
+    called = instants & (np.einsum("ij,jk,ik->i", e, np.array(d.lmi["P"]), e) > d.switching["threshold"])
+    np.testing.assert_array_equal(np.diff(s["mpc_calls"], prepend=0), called.astype(int))
+    last_instant = np.maximum.accumulate(np.where(instants, k, 0))
+    np.testing.assert_array_equal(s["mode"] == MPC, called[last_instant])
+    assert s["mpc_failures"][-1] == 0 and gs.summary["mpc"]["calls"] == np.count_nonzero(called) > 0
+
+
 # ----------------------------------------------------------------------------------------------- Jacobi
 def test_jacobi_summary_complete(jacobi, gs):
     s = jacobi.summary
@@ -183,9 +200,30 @@ def test_jacobi_controller_sees_the_current_pose(jacobi):
     assert np.max(np.abs(e1 - sig["e1"])) < 1e-12
 
 
+def test_jacobi_is_the_loop_with_each_command_one_step_late(jacobi, paper):
+    """The Jacobi master is the in-process loop with one change, written out here: the plant steps with the previous
+    command (the controller's start output (0, 0) first), the reference sampled where the reference FMU is (t_(k-1)
+    + h).  That loop gives the Jacobi run, every column, to the last bit."""
+    law, ref = ControlLaw(jacobi.design), paper.reference()
+    plant = UnicyclePlant(paper.pose0, paper.d1, paper.d2)
+    rows, previous = [], (0.0, 0.0)
+    for k in range(N + 1):
+        t = k * STEP
+        r = ref.sample(t if k == 0 else (k - 1) * STEP + STEP)
+        pose, rv = plant.pose, (r.x, r.y, r.theta, r.v, r.omega)
+        v, w, diag = law.step(t, pose, rv, STEP)
+        rows.append((t, *pose, *rv, v, w, *diag.values()))
+        if k < N:
+            plant.step(t, STEP, *previous)
+        previous = (v, w)
+    mine, sig = to_array(rows), jacobi.signals
+    unequal = [n for n in COLUMNS if n != "mpc_solve_time" and not np.array_equal(mine[n], sig[n])]
+    assert unequal == [], {n: float(np.max(np.abs(mine[n] - sig[n]))) for n in unequal}
+
+
 def test_jacobi_differs_from_gauss_seidel_but_converges_alike(jacobi, gs):
-    """Measured (40 s, corrected): the lag excites the sliding mode in the first ~30 ms (max |v| 4.43 vs 2.12,
-    39 predictor misses), settling 6.056/7.002 s vs 6.059/7.004 s, final |e| 1.2539e-4 vs 1.2550e-4."""
+    """The lag excites the sliding mode in the first tens of ms (a larger max |v|, predictor misses); the loop then
+    settles within 50 ms of the Gauss-Seidel run's times, to a final error within 1e-5 of it."""
     a, b = jacobi.summary, gs.summary
     assert np.max(np.abs(jacobi.signals["v"] - gs.signals["v"])) > 1e-3
     assert np.max(np.abs(jacobi.signals["x"] - gs.signals["x"])) > 1e-4
