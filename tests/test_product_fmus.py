@@ -582,7 +582,8 @@ def test_controller_fmu_equals_the_in_process_law_over_40_s(fmu_dirs, closed_loo
                     (law.step(k * DT, row[:3], row[3:], DT) for k, row in enumerate(inputs.tolist()))], float)
     assert fmu.shape == ref.shape == (40001, len(names))
     j = names.index(WALL_TIME)
-    np.testing.assert_allclose(np.delete(fmu, j, axis=1), np.delete(ref, j, axis=1), rtol=0, atol=1e-12)
+    # the same law on the same inputs in the same process: the same doubles
+    np.testing.assert_array_equal(np.delete(fmu, j, axis=1), np.delete(ref, j, axis=1))
     assert np.array_equal(fmu[:, j] > 0, ref[:, j] > 0)  # the MPC solved at the same steps
     mode = fmu[:, names.index("mode")]
     assert mode[0] == 1 and mode[-1] == 0
@@ -612,7 +613,7 @@ def test_orchestrator_host_and_in_process_objects_keep_working(fmus):
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     err, mode = proc.stdout.split("MAXERR")[-1].split()
-    assert float(err) < 1e-9 and mode == "1"  # same run (the reference is sampled at t + h vs k * h)
+    assert float(err) == 0.0 and mode == "1"  # the same run, to the last bit
 
 
 def test_controller_run_time_needs_no_offline_tools(fmus):
