@@ -61,6 +61,12 @@ def _error_norm(signals):
     return np.sqrt(signals["e1"] ** 2 + signals["e2"] ** 2 + signals["e3"] ** 2)
 
 
+def _switching_instants(result) -> np.ndarray:
+    """The rows of the switching instants t_i = i h of (18), h the MPC's application time."""
+    sc = result.scenario
+    return np.arange(0, result.signals.size, round(sc.application_time / sc.step_size))
+
+
 # ----------------------------------------------------------------------------------------------- corrected, paper scenario
 def test_corrected_run_covers_40_s(corrected):
     t = corrected.signals["time"]
@@ -78,7 +84,8 @@ def test_corrected_constraints_hold_at_every_step(corrected, paper):
     s = corrected.signals
     _assert_constraints_every_step(s, paper)
     assert np.abs(s["x"]).max() <= 1.6 and np.abs(s["y"]).max() <= 1.6
-    assert np.abs(s["v"]).max() <= 5.0 and np.abs(s["omega"]).max() <= 9.0
+    # v and omega keep their sets without the law's clipping: the command never saturates
+    assert not s["saturated_v"].any() and not s["saturated_omega"].any()
     c = corrected.summary["constraints"]
     assert c["satisfied"] is True and corrected.satisfied
     assert all(c[k]["violations"] == 0 for k in ("x", "y", "v", "omega"))
@@ -210,8 +217,9 @@ def test_paper_variants_complete_and_report(request, paper, which):
         if bad:
             assert c[name]["first_violation_time"] is not None and c[name]["max_violation"] > 0
     assert c["satisfied"] == all(c[k]["violations"] == 0 for k in ("x", "y", "v", "omega"))
-    # commands never leave the actuator sets (the law clamps them)
-    assert c["v"]["violations"] == 0 and c["omega"]["violations"] == 0
+    # the paper's law saturates, and each saturated command sits on a bound of its set
+    for name, flag, bounds in (("v", "saturated_v", paper.v_set), ("omega", "saturated_omega", paper.omega_set)):
+        assert s[flag].any() and np.isin(s[name][s[flag] == 1], bounds).all(), name
     tr, ac, mp = summ["tracking"], summ["actuation"], summ["mpc"]
     for key in ("final_error_norm", "final_position_error", "max_error_norm", "max_error_norm_last_10s"):
         assert math.isfinite(tr[key])
@@ -223,14 +231,16 @@ def test_paper_variants_complete_and_report(request, paper, which):
     assert ac["saturated_fraction_v"] == pytest.approx(np.mean(s["saturated_v"]))
     assert 0.0 <= summ["predictor"]["inclusion_rate"] <= 1.0
     assert isinstance(mp["calls"], int) and isinstance(mp["failures"], int)
-    assert 0 <= mp["failures"] <= mp["calls"] <= 801  # one switching decision every h = 0.05 s over 40 s
+    assert 0 <= mp["failures"] <= mp["calls"] <= _switching_instants(res).size  # one decision per instant
     assert mp["failures"] == int(s["mpc_failures"][-1]) and mp["calls"] == int(s["mpc_calls"][-1])
 
 
 def test_paper_variant_counts_every_switching_instant_as_a_failure(paper_run):
     """E_f of (22) is empty for 'paper' (beta < 0): the MPC's terminal constraint can never be met."""
-    mp = paper_run.summary["mpc"]
-    assert mp["calls"] == 801 and mp["failures"] == 801
+    mp, s = paper_run.summary["mpc"], paper_run.signals
+    instants = _switching_instants(paper_run)
+    np.testing.assert_array_equal(np.flatnonzero(np.diff(s["mpc_calls"], prepend=0)), instants)
+    assert mp["calls"] == mp["failures"] == instants.size == 801  # 40 s / 0.05 s + 1
     assert paper_run.summary["mpc"]["time_in_mpc_mode_s"] == 0.0
     assert set(np.unique(paper_run.signals["mpc_status"])) == {3}
 
