@@ -297,7 +297,8 @@ def test_round_trip_covers_mpc_solves(designs, scenario, ref_samples):
     _run(law, plant, ref_samples, 0, 1000, dt)
     calls = law.counters["mpc_calls"]
     _run(law, plant, ref_samples, 1000, 1200, dt)
-    assert law.counters["mpc_calls"] - calls == 4
+    # a solve at each switching instant of (18) in the window: the law is in its MPC phase until about 3.6 s
+    assert law.counters["mpc_calls"] - calls == len(range(1000, 1200, round(scenario.application_time / dt))) > 0
     assert law.counters["mpc_failures"] == 0
 
 

@@ -26,6 +26,8 @@ from fmu_src.native.mpc_codegen import (MAX_INSTANCES, NATIVE_DIR, MPCCodegenErr
 from plant_model import UnicyclePlant
 
 OK, FAILED, TIME_BUDGET, NO_MPC = 0, 1, 2, 3
+#: seconds of the paper run whose MPC solves are recorded, per variant
+RECORDED_S = {"corrected": 4.0, "paper-published": 18.0}
 _DOUBLES = np.ctypeslib.ndpointer(np.float64, flags="C_CONTIGUOUS")
 
 
@@ -102,8 +104,7 @@ def recorded(designs, scenario):
     infeasible QPs, and from about 17.9 s a predictor beyond 1e20 on which DAQP's setup fails)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return {"corrected": _record(designs["corrected"], 4.0, scenario),
-                "paper-published": _record(designs["paper-published"], 18.0, scenario)}
+        return {variant: _record(designs[variant], seconds, scenario) for variant, seconds in RECORDED_S.items()}
 
 
 def _expected_code(status: str) -> int:
@@ -133,7 +134,7 @@ def _replay(lib, index, solves):
 
 
 @pytest.mark.parametrize("variant", ["corrected", "paper-published"])
-def test_generated_solver_equals_the_python_rti(mpc_lib, recorded, variant):
+def test_generated_solver_equals_the_python_rti(mpc_lib, recorded, scenario, variant):
     solves = recorded[variant]
     codes = []
     for s, (code, w, lx, lg) in zip(solves, _replay(mpc_lib, VARIANTS.index(variant), solves), strict=True):
@@ -144,7 +145,8 @@ def test_generated_solver_equals_the_python_rti(mpc_lib, recorded, variant):
     if variant == "corrected":  # the MPC phase of the paper run: every QP solved (they are feasible by construction)
         assert len(codes) > 50 and codes == [OK] * len(codes)
     else:  # Problem 1 of the published design: no solve succeeds, the last ones on a predictor beyond 1e20
-        assert OK not in codes and len(codes) == 360
+        steps, per = (round(x / scenario.step_size) for x in (RECORDED_S[variant], scenario.application_time))
+        assert OK not in codes and len(codes) == len(range(0, steps, per))  # a solve at every instant of (18)
         assert np.abs(solves[-1]["p"]).max() > 1e20
 
 
