@@ -204,19 +204,6 @@ def figures(summary: dict, path: str = "") -> dict:
     return flat
 
 
-def assert_same_figures(got: dict, want: dict) -> None:
-    """Equal figures: numbers to 1e-9 (times on the step grid are rounded to it, so they are equal to the ms),
-    everything else exactly."""
-    a, b = figures(got), figures(want)
-    assert a.keys() == b.keys()
-    for key in a:
-        x, y = a[key], b[key]
-        if isinstance(x, float) and isinstance(y, (int, float)) and not isinstance(y, bool):
-            assert abs(x - y) <= 1e-9, (key, x, y)
-        else:
-            assert x == y, (key, x, y)
-
-
 @pytest.fixture(scope="session")
 def python_loop(rti_scenario, rti_designs) -> np.ndarray:
     return inprocess.simulate(rti_scenario, rti_designs[VARIANT], rti_scenario.stop_time, DT)[0]
@@ -224,15 +211,15 @@ def python_loop(rti_scenario, rti_designs) -> np.ndarray:
 
 def assert_same_loop(got: np.ndarray, want: np.ndarray, scenario: Scenario) -> None:
     """The same closed loop: every signal the same double (the same operations with the same libm; the solve time
-    only where positive) and the summary figures."""
+    only where positive), so the same summary figures, equal."""
     assert got.size == want.size
     for name in want.dtype.names:
         if name != WALL:
             diff = np.abs(got[name].astype(float) - want[name].astype(float))
             assert diff.max() == 0.0, (name, int(np.argmax(diff)), float(diff.max()))
     assert np.array_equal(got[WALL] > 0, want[WALL] > 0)
-    assert_same_figures(summarise(got, scenario, VARIANT, "fmpy", 0.0, DT),
-                        summarise(want, scenario, VARIANT, "in-process", 0.0, DT))
+    assert figures(summarise(got, scenario, VARIANT, "fmpy", 0.0, DT)) == figures(
+        summarise(want, scenario, VARIANT, "in-process", 0.0, DT))
 
 
 def test_closed_loop_run_kind_native_gives_the_python_loop(native_dir, rti_scenario, python_loop, tmp_path):
