@@ -238,11 +238,18 @@ def test_fmpy_simulate_ssp_runs_the_package_but_is_not_the_jacobi_master(product
     # the wrong first step (e(0) = 0 taken for the sliding variable's start) saturates v and drives x out of the
     # workspace, only in that transient: every violation comes before the MPC hands over to the state feedback
     assert ref["constraints.satisfied"] and not got["constraints.satisfied"]
+    for name, (lo, hi) in (("x", scenario.x_set), ("y", scenario.y_set)):  # counted here from the rows
+        assert got[f"constraints.{name}.violations"] == np.count_nonzero((rows[name] < lo) | (rows[name] > hi))
     assert got["constraints.x.violations"] > 0 and got["constraints.y.violations"] == 0
     assert rows["time"][np.abs(rows["x"]) > scenario.x_set[1]].max() < got["mpc.last_mpc_time"]
     assert got["actuation.saturated_fraction_v"] > ref["actuation.saturated_fraction_v"]
-    # it recovers and tracks, no earlier than the Jacobi run, to the same end
+    # it recovers and tracks, no earlier than the Jacobi run, to the same end; each settling time is where the
+    # run's own error norm goes below its threshold for good
     assert got["tracking.tracked"] and ref["tracking.tracked"]
-    for key in ("tracking.settling_time_0.05", "tracking.settling_time_0.01"):
+    err = np.sqrt(rows["e1"] ** 2 + rows["e2"] ** 2 + rows["e3"] ** 2)
+    for threshold in (0.05, 0.01):
+        key = f"tracking.settling_time_{threshold:g}"
+        after = rows["time"] >= got[key] - DT / 2
+        assert np.all(err[after] < threshold) and err[~after][-1] >= threshold, key
         assert got[key] >= ref[key], key
     assert got["tracking.final_error_norm"] == pytest.approx(ref["tracking.final_error_norm"], rel=1e-9)
