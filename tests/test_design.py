@@ -35,6 +35,7 @@ def test_paper_json_fields(docs):
     doc = docs["paper"]
     assert doc["variant"] == "paper"
     rb = doc["reference_bounds"]
+    # the figures of the design notes' independent prototype (paper-findings.md, section 1), to their 4 digits
     assert rb["v_d_min"] == pytest.approx(0.1462, abs=1e-4)
     assert rb["v_d_max"] == pytest.approx(0.4696, abs=1e-4)
     assert rb["omega_d_max"] == pytest.approx(1.2246, abs=1e-4)

@@ -86,7 +86,7 @@ def test_A_max_is_the_sum_of_spectral_norms(bounds):
     poly = _paper(bounds)
     expected = sum(np.linalg.svd(M, compute_uv=False)[0] for M in poly.A_vertices)
     assert poly.A_max == pytest.approx(expected, rel=1e-12)
-    assert poly.A_max == pytest.approx(57.75, abs=0.01)
+    assert poly.A_max == pytest.approx(57.75, abs=0.01)  # the design notes' prototype (paper-findings.md, section 1)
 
 
 def test_sinc_minimum():
@@ -103,7 +103,7 @@ def test_paper_A0_31_is_0_3914_vbar_d(bounds):
     vbar = bounds["v_d_max"]
     poly = _paper(bounds)
     ratio = poly.A0[2, 0] / vbar
-    assert ratio == pytest.approx(0.3914, abs=5e-5)
+    assert ratio == pytest.approx(0.3914, abs=5e-5)  # the paper's A0(3,1) = 0.3914 vbar_d
     assert ratio == pytest.approx((1.0 + sinc_minimum()) / 2.0, rel=1e-12)
     assert poly.rho1_range == pytest.approx((sinc_minimum() * vbar, vbar), rel=1e-12)
     np.testing.assert_array_equal(np.diag(poly.A0), [-1.0, -1.0, -1.0])
@@ -116,7 +116,7 @@ def test_corrected_polytope_keeps_the_sign_of_rho1(bounds):
     poly = _corrected(bounds)
     lo, hi = poly.rho1_range
     assert lo == pytest.approx(bounds["v_d_min"] * 2 / math.pi, rel=1e-12)
-    assert lo == pytest.approx(0.0930, abs=1e-4) and hi == pytest.approx(0.4696, abs=1e-4)
+    assert lo == pytest.approx(0.0930, abs=1e-4) and hi == pytest.approx(0.4696, abs=1e-4)  # paper-findings.md 3.2
     assert lo > 0.0
     assert poly.rho2_max == pytest.approx(3.6, rel=1e-12)
     expected_A0 = np.zeros((3, 3))
