@@ -149,6 +149,7 @@ def test_libcosim_from_the_osp_file(osp_run, jacobi, scenario, fmu_dirs, product
     on_its_clock = jacobi_on(paths, clock, tmp_path)
     assert {n: d for n, d in max_differences(on_its_clock, osp_run).items() if n != "time"} == {
         n: 0.0 for n in COLUMNS[1:] if n != WALL_TIME}
+    # a fact of IEEE-754 arithmetic on the two clocks, no figure of the product: the docstring and the README quote it
     assert np.count_nonzero(clock[:N + 1] != k[:N + 1] * DT) == 5346
     assert np.array_equal(reference_on(fmu_dirs["UnicycleReference"], clock[:2000]),
                           np.column_stack([osp_run[n][:2000] for n in REFERENCE]))
