@@ -34,7 +34,7 @@ class LawOracle:
     def __init__(self, design):
         self.corrected = design.variant == "corrected"
         self.A0 = np.array(design.polytope["A0"], float)
-        self.K = [np.array(k, float) for k in design.lmi["K"]] if not self.corrected else np.array(design.lmi["K"])
+        self.K = np.array(design.lmi["K"], float)  # K (2 x 3), or K0, K1, K2 of (19) (3 x 2 x 6)
         ism = design.ismc
         self.gamma = float(ism["gamma"])
         if self.corrected:
@@ -47,7 +47,8 @@ class LawOracle:
         self.held = None  # u0 of the last MPC instant
 
     def errors(self, pose, reference) -> np.ndarray:
-        """e of (2); e1 wrapped to (-pi, pi] in the corrected variant (correction 2)."""
+        """e of (2); e1 wrapped to [-pi, pi) in the corrected variant (correction 2; the law's (-pi, pi] differs only
+        at pi itself)."""
         x, y, theta = pose
         e1 = reference[2] - theta
         if self.corrected:
@@ -74,6 +75,7 @@ class LawOracle:
         return np.zeros(2) if norm == 0.0 else -zeta * s / norm
 
     def check(self, pose, reference, dt, v, omega, diag) -> None:
+        """Compare one step of the law (its inputs, its command and its ``Diagnostics``) with this oracle's values."""
         e = self.errors(pose, reference)
         if self.e0 is None:
             self.e0 = e
