@@ -25,16 +25,17 @@ from fmpy.cross_check import validate_result
 from fmpy.cross_check.validate_vendor_repo import read_csv as cross_check_read_csv
 
 from fmu_src.fmi.package import STAMP, ensure_built, fmu_digests, fmu_paths, is_current
+from fmu_src.law import MPC, ControlLaw
 from fmu_src.scenario import Scenario
 from orchestrator.api import run
 from orchestrator.cosim import FMUError, Slave, simulate
-from orchestrator.results import COLUMNS, read_csv
+from orchestrator.results import COLUMNS, read_csv, to_array
+from plant_model import UnicyclePlant
 from plant_model.kinematics import unicycle_rhs
 
 VARIANT = "corrected"
 STOP, STEP = 40.0, 1e-3
 N = int(round(STOP / STEP))
-COMPARED = ("x", "y", "theta", "v", "omega", "e1", "e2", "e3")
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
@@ -115,7 +116,14 @@ def key_tree(d):
 
 
 # ----------------------------------------------------------------------------------------------- Gauss-Seidel
+def without_measurements(summary: dict) -> dict:
+    """A summary without what is measured (wall and solve times) or names the engine (engine, master, FMU kind)."""
+    return {k: without_measurements(v) if isinstance(v, dict) else v for k, v in summary.items()
+            if not k.startswith(("wall_time", "solve_time")) and k not in ("engine", "master", "fmu_kind")}
+
+
 def test_gauss_seidel_summary_equals_in_process(gs, inproc):
+    """The README's promise: the same run to the last bit, so every figure is equal (not close)."""
     a, b = gs.summary, inproc.summary
     assert (a["engine"], a["master"], b["engine"]) == ("fmpy", "gauss-seidel", "in-process")
     assert a["samples"] == b["samples"] == N + 1
@@ -124,31 +132,39 @@ def test_gauss_seidel_summary_equals_in_process(gs, inproc):
     assert a["constraints"]["satisfied"] is True and b["constraints"]["satisfied"] is True
     for key in ("settling_time_0.05", "settling_time_0.01"):
         assert a["tracking"][key] is not None and b["tracking"][key] is not None
-        assert abs(a["tracking"][key] - b["tracking"][key]) < 5e-4, key  # same sample: equal to the ms
-    assert abs(a["tracking"]["final_error_norm"] - b["tracking"]["final_error_norm"]) < 1e-9
-    assert a["mpc"]["calls"] == b["mpc"]["calls"] > 0
-    assert a["mpc"]["failures"] == b["mpc"]["failures"]
-    assert a["mpc"]["last_mpc_time"] == b["mpc"]["last_mpc_time"]
-    assert a["predictor"]["inclusion_rate"] == b["predictor"]["inclusion_rate"]
+    assert a["mpc"]["calls"] > 0
+    assert without_measurements(a) == without_measurements(b)
 
 
 def test_gauss_seidel_signals_equal_in_process(gs, inproc):
+    """Every column equal, bit for bit (the README's "same run to the last bit"); only the measured solve time
+    differs, and it is positive at the same rows (a solve at the same instants)."""
     a, b = gs.signals, inproc.signals
     assert a.dtype.names == b.dtype.names == COLUMNS
-    np.testing.assert_array_equal(a["time"], b["time"])
-    diffs = {n: float(np.max(np.abs(a[n] - b[n]))) for n in COMPARED}
-    # measured: <= 6e-12 (v, omega), ~1e-14 on the pose and the errors
-    assert max(diffs.values()) < 1e-9, diffs
-    for n in ("x_d", "y_d", "theta_d", "v_d", "omega_d"):
-        assert np.max(np.abs(a[n] - b[n])) < 1e-12, n
-    for n in ("mode", "mpc_status", "mpc_calls", "mpc_failures", "saturated_v", "saturated_omega", "included"):
-        np.testing.assert_array_equal(a[n], b[n], err_msg=n)
+    unequal = [n for n in COLUMNS if n != "mpc_solve_time" and not np.array_equal(a[n], b[n])]
+    assert unequal == [], {n: float(np.max(np.abs(a[n] - b[n]))) for n in unequal}
+    np.testing.assert_array_equal(a["mpc_solve_time"] > 0, b["mpc_solve_time"] > 0)
 
 
 def test_gauss_seidel_plant_applies_the_current_command(gs, paper):
     """pose[k+1] = Euler(pose[k], command of row k); with a one-step lag the identity breaks (falsifiable)."""
     assert euler_residual(gs.signals, paper, lag=0) < 1e-12
     assert euler_residual(gs.signals, paper, lag=1) > 1e-4
+
+
+def test_mpc_calls_follow_the_switching_rule(gs):
+    """The controller FMU's counter mpc_calls grows exactly at the switching instants t_i = i h of (18) where
+    V = e'Pe (correction 5, computed here from the e columns and the design's P) is above the threshold of E_f; the
+    mode column is MPC from each such instant to the next (no solve fails), feedback otherwise."""
+    s, d = gs.signals, gs.design
+    k = np.arange(s.size)
+    instants = k % round(d.mpc["application_time"] / STEP) == 0
+    e = np.column_stack([s["e1"], s["e2"], s["e3"]])
+    called = instants & (np.einsum("ij,jk,ik->i", e, np.array(d.lmi["P"]), e) > d.switching["threshold"])
+    np.testing.assert_array_equal(np.diff(s["mpc_calls"], prepend=0), called.astype(int))
+    last_instant = np.maximum.accumulate(np.where(instants, k, 0))
+    np.testing.assert_array_equal(s["mode"] == MPC, called[last_instant])
+    assert s["mpc_failures"][-1] == 0 and gs.summary["mpc"]["calls"] == np.count_nonzero(called) > 0
 
 
 # ----------------------------------------------------------------------------------------------- Jacobi
@@ -184,9 +200,30 @@ def test_jacobi_controller_sees_the_current_pose(jacobi):
     assert np.max(np.abs(e1 - sig["e1"])) < 1e-12
 
 
+def test_jacobi_is_the_loop_with_each_command_one_step_late(jacobi, paper):
+    """The Jacobi master is the in-process loop with one change, written out here: the plant steps with the previous
+    command (the controller's start output (0, 0) first), the reference sampled where the reference FMU is (t_(k-1)
+    + h).  That loop gives the Jacobi run, every column, to the last bit."""
+    law, ref = ControlLaw(jacobi.design), paper.reference()
+    plant = UnicyclePlant(paper.pose0, paper.d1, paper.d2)
+    rows, previous = [], (0.0, 0.0)
+    for k in range(N + 1):
+        t = k * STEP
+        r = ref.sample(t if k == 0 else (k - 1) * STEP + STEP)
+        pose, rv = plant.pose, (r.x, r.y, r.theta, r.v, r.omega)
+        v, w, diag = law.step(t, pose, rv, STEP)
+        rows.append((t, *pose, *rv, v, w, *diag.values()))
+        if k < N:
+            plant.step(t, STEP, *previous)
+        previous = (v, w)
+    mine, sig = to_array(rows), jacobi.signals
+    unequal = [n for n in COLUMNS if n != "mpc_solve_time" and not np.array_equal(mine[n], sig[n])]
+    assert unequal == [], {n: float(np.max(np.abs(mine[n] - sig[n]))) for n in unequal}
+
+
 def test_jacobi_differs_from_gauss_seidel_but_converges_alike(jacobi, gs):
-    """Measured (40 s, corrected): the lag excites the sliding mode in the first ~30 ms (max |v| 4.43 vs 2.12,
-    39 predictor misses), settling 6.056/7.002 s vs 6.059/7.004 s, final |e| 1.2539e-4 vs 1.2550e-4."""
+    """The lag excites the sliding mode in the first tens of ms (a larger max |v|, predictor misses); the loop then
+    settles within 50 ms of the Gauss-Seidel run's times, to a final error within 1e-5 of it."""
     a, b = jacobi.summary, gs.summary
     assert np.max(np.abs(jacobi.signals["v"] - gs.signals["v"])) > 1e-3
     assert np.max(np.abs(jacobi.signals["x"] - gs.signals["x"])) > 1e-4

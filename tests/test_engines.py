@@ -2,7 +2,7 @@
 40 s paper scenario (corrected variant), figures from ``orchestrator.summary`` applied to the engine's signals:
 
 * the C loop master ``tests/host/fmi2_loop.c`` (three FMUs dlopen-ed, ``env -i``) and the container FMU
-  ``UnicycleLoop.fmu`` in fmpy: equal to the Gauss-Seidel run to 1e-12;
+  ``UnicycleLoop.fmu`` in fmpy: equal to the Gauss-Seidel run, to the last bit;
 * libcosim (libcosimpy) from ``OspSystemStructure.xml`` and from ``UnicycleLoop.ssp``: the Jacobi master; every
   difference from the orchestrator's Jacobi run is explained with numbers (``test_libcosim_from_the_osp_file``);
 * ``fmpy.ssp.simulate_ssp`` on ``UnicycleLoop.ssp``: it runs, but it is not the Jacobi master; the test shows
@@ -87,8 +87,8 @@ def container_run(product_fmu_dir) -> np.ndarray:
 
 def test_container_fmu_in_fmpy_equals_gauss_seidel(container_run, gauss_seidel, scenario):
     columns = ("time", *(name for _, name in OUTPUTS))
-    diff = max_differences(container_run, gauss_seidel, columns)
-    assert max(diff.values()) <= 1e-12, {k: v for k, v in diff.items() if v > 1e-12}
+    diff = max_differences(container_run, gauss_seidel, columns)  # the same calls on the same FMUs: the same doubles
+    assert max(diff.values()) == 0.0, {k: v for k, v in diff.items() if v > 0.0}
     assert_same_solve_instants(container_run, gauss_seidel)
     # the summary needs only the container's outputs (the columns it has not, u0_1 ... z_upper_3, are 0 in both)
     both = gauss_seidel.copy()
@@ -150,6 +150,7 @@ def test_libcosim_from_the_osp_file(osp_run, jacobi, scenario, fmu_dirs, product
     on_its_clock = jacobi_on(paths, clock, tmp_path)
     assert {n: d for n, d in max_differences(on_its_clock, osp_run).items() if n != "time"} == {
         n: 0.0 for n in COLUMNS[1:] if n != WALL_TIME}
+    # a fact of IEEE-754 arithmetic on the two clocks, no figure of the product: the docstring and the README quote it
     assert np.count_nonzero(clock[:N + 1] != k[:N + 1] * DT) == 5346
     assert np.array_equal(reference_on(fmu_dirs["UnicycleReference"], clock[:2000]),
                           np.column_stack([osp_run[n][:2000] for n in REFERENCE]))
@@ -239,11 +240,18 @@ def test_fmpy_simulate_ssp_runs_the_package_but_is_not_the_jacobi_master(product
     # the wrong first step (e(0) = 0 taken for the sliding variable's start) saturates v and drives x out of the
     # workspace, only in that transient: every violation comes before the MPC hands over to the state feedback
     assert ref["constraints.satisfied"] and not got["constraints.satisfied"]
+    for name, (lo, hi) in (("x", scenario.x_set), ("y", scenario.y_set)):  # counted here from the rows
+        assert got[f"constraints.{name}.violations"] == np.count_nonzero((rows[name] < lo) | (rows[name] > hi))
     assert got["constraints.x.violations"] > 0 and got["constraints.y.violations"] == 0
     assert rows["time"][np.abs(rows["x"]) > scenario.x_set[1]].max() < got["mpc.last_mpc_time"]
     assert got["actuation.saturated_fraction_v"] > ref["actuation.saturated_fraction_v"]
-    # it recovers and tracks, no earlier than the Jacobi run, to the same end
+    # it recovers and tracks, no earlier than the Jacobi run, to the same end; each settling time is where the
+    # run's own error norm goes below its threshold for good
     assert got["tracking.tracked"] and ref["tracking.tracked"]
-    for key in ("tracking.settling_time_0.05", "tracking.settling_time_0.01"):
+    err = np.sqrt(rows["e1"] ** 2 + rows["e2"] ** 2 + rows["e3"] ** 2)
+    for threshold in (0.05, 0.01):
+        key = f"tracking.settling_time_{threshold:g}"
+        after = rows["time"] >= got[key] - DT / 2
+        assert np.all(err[after] < threshold) and err[~after][-1] >= threshold, key
         assert got[key] >= ref[key], key
     assert got["tracking.final_error_norm"] == pytest.approx(ref["tracking.final_error_norm"], rel=1e-9)
