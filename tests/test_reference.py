@@ -16,7 +16,8 @@ from conftest import FUZZ_SCALE
 from scipy.optimize import brentq
 
 from fmu_src.reference import Circle, FigureEight, reference_from_dict
-from fmu_src.scenario import MAX_MAGNITUDE, ScenarioError
+from fmu_src.scenario import ScenarioError
+from fmu_src.validation import MAX_MAGNITUDE
 
 #: a closed lap of waypoints (kind "table", periodic): its knots at multiples of 2.5 s are >= 3 ms from the
 #: finite-difference points below, where w_d' jumps
