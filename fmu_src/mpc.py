@@ -6,8 +6,8 @@ Both build their NLP once, as one symbolic problem solved by either of two solve
 ``"rti"`` (the default of every path)
     real-time iterations (``RealTimeIteration``): a fixed number (``ITERATIONS``) of SQP iterations per sample with
     full steps, warm-started from the previous sample's solution and multipliers; the exact Hessian of the
-    Lagrangian is made positive definite by eigenvalue clipping (casadi ``convexify``), and each QP is solved by the
-    dense active-set solver DAQP (casadi's ``daqp`` conic).  The work per sample is bounded (``ITERATIONS``
+    Lagrangian is made positive definite by eigenvalue clipping (``eigen_clip``: a fixed number of cyclic Jacobi
+    sweeps), and each QP is solved by the dense active-set solver DAQP (casadi's ``daqp`` conic).  The work per sample is bounded (``ITERATIONS``
     linearisations and QPs, each QP of at most DAQP's iteration limit); the native controller FMU runs the same two
     casadi functions as generated C (``fmu_src.native.mpc_codegen``), to the last bit.
 ``"ipopt"``
@@ -15,8 +15,7 @@ Both build their NLP once, as one symbolic problem solved by either of two solve
     multipliers: the reference solution of the same NLP.
 
 Success rule. rti: every iteration's QP was solved to optimality (DAQP's exit flag, casadi's ``success``), its
-linearisation evaluated without error (e.g. no eigenvalue computation past ``CONVEXIFY["max_iter_eig"]``) and every
-number of the new iterate and multipliers is finite. Since the corrected MPC's only hard constraints are linear in
+linearisation evaluated without error and every number of the new iterate and multipliers is finite. Since the corrected MPC's only hard constraints are linear in
 the controls and every state constraint is soft, its QP is feasible by construction, so a failure is a genuine one;
 the Problem 1 of the paper variants keeps its hard constraints (as the paper writes it), so there an infeasible QP
 is a failure. ipopt: the solver reports convergence and every number is finite. An optional wall-clock budget
@@ -51,13 +50,20 @@ _IPOPT = {
 }
 _IPOPT_OK = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
-#: the Hessian's convexification in the real-time iteration (casadi ``convexify``): eigenvalues below ``margin`` are
-#: set to it.  The slacks enter the cost and the constraints linearly, so their directions get the margin as
+#: the Hessian's convexification in the real-time iteration: eigenvalues below ``CLIP_MARGIN`` are set to it
+#: (``eigen_clip``).  The slacks enter the cost and the constraints linearly, so their directions get the margin as
 #: curvature, and 1 / margin bounds how much the QP's solution moves with its data: with casadi's default 1e-7 an
 #: input moved by one ulp moved the commands by up to 1.6e-2 (paper run and 10 random cases, corrected), with 1e-3
-#: by 1.2e-8, while settling changed by under 0.5 % (1e-2: 6e-9, but settling 1.5 % later).  casadi's default of
-#: 200 eigenvalue sweeps failed on a few solves; 1000 never did
-CONVEXIFY = {"strategy": "eigen-clip", "margin": 1e-3, "max_iter_eig": 1000}
+#: by 1.2e-8, while settling changed by under 0.5 % (1e-2: 6e-9, but settling 1.5 % later)
+CLIP_MARGIN = 1e-3
+#: cyclic Jacobi sweeps of ``eigen_clip``, a fixed number.  Jacobi's method converges quadratically once the
+#: off-diagonal part is small: on the 854 Hessians of the paper run and nine cases of the default campaign
+#: (corrected, 10 x 10 control block) the clipped matrix is within 3e-2 / 5e-5 / 3e-9 / 7e-15 of the matrix's
+#: largest entry of its value through numpy's ``eigh`` after 3 / 5 / 6 / 7 sweeps.  casadi's ``convexify``, used
+#: before, runs a QR iteration whose relative deflation test can stagnate on clustered eigenvalues (default campaign
+#: case 314: six eigenvalues at 1e-3, two at 3e-3, two at 2.5e-2) however many iterations it is given: 11 solves of
+#: the default campaign failed so
+JACOBI_SWEEPS = 7
 #: the QP solver of the real-time iteration (casadi conic plugin), with its default settings
 QP_SOLVER = "daqp"
 #: SQP iterations per sample, a fixed number (no convergence test, whose verdict could flip with rounding noise).
@@ -71,11 +77,50 @@ RTI_OK, RTI_QP_FAILED, RTI_EVALUATION_FAILED = "QP_Solved", "QP_Failed", "Evalua
 TIME_BUDGET_EXCEEDED = "Time_Budget_Exceeded"
 
 
+def jacobi_sweep(n: int) -> ca.Function:
+    """One sweep of the cyclic Jacobi method (Golub & Van Loan, Matrix Computations, Alg. 8.5.2/8.5.3) on the
+    symmetric n x n (A, V) -> (R' A R, V R): each pair (p, q) in row order is zeroed by the rotation of the
+    symmetric 2 x 2 Schur decomposition, R the product of the sweep's rotations.  Straight-line code: a fixed amount
+    of work, no convergence test (whose verdict could flip with rounding noise), no failure; V stays orthogonal."""
+    a_in, v_in = ca.SX.sym("a", n, n), ca.SX.sym("v", n, n)
+    a = [[a_in[i, j] for j in range(n)] for i in range(n)]
+    v = [[v_in[i, j] for j in range(n)] for i in range(n)]
+    for p in range(n - 1):
+        for q in range(p + 1, n):
+            apq = a[p][q]
+            tau = (a[q][q] - a[p][p]) / (2.0 * apq)
+            t = ca.if_else(apq == 0, 0.0, ca.if_else(tau >= 0, 1.0, -1.0) / (ca.fabs(tau) + ca.sqrt(1.0 + tau * tau)))
+            c = 1.0 / ca.sqrt(1.0 + t * t)
+            s = t * c
+            for k in range(n):
+                if k not in (p, q):
+                    akp, akq = a[k][p], a[k][q]
+                    a[k][p] = a[p][k] = c * akp - s * akq
+                    a[k][q] = a[q][k] = s * akp + c * akq
+                vkp, vkq = v[k][p], v[k][q]
+                v[k][p], v[k][q] = c * vkp - s * vkq, s * vkp + c * vkq
+            a[p][p], a[q][q] = a[p][p] - t * apq, a[q][q] + t * apq
+            a[p][q] = a[q][p] = ca.SX(0.0)
+    return ca.Function("jacobi_sweep", [a_in, v_in], [ca.SX(ca.blockcat(a)), ca.SX(ca.blockcat(v))])
+
+
+def eigen_clip(n: int, margin: float = CLIP_MARGIN, sweeps: int = JACOBI_SWEEPS) -> ca.Function:
+    """A -> V max(d, margin) V' for the symmetric n x n A, (V, d) from ``sweeps`` Jacobi sweeps (V' A V = diag(d) +
+    what they leave off the diagonal): the nearest matrix (Frobenius) whose eigenvalues are at least ``margin``,
+    continuous in A, positive definite however far the sweeps converged (symmetrised against rounding).  The sweeps
+    run as one casadi function called ``sweeps`` times (``mapaccum``), so the generated C is a loop."""
+    a = ca.MX.sym("a", n, n)
+    d, v = (m[:, -n:] for m in jacobi_sweep(n).mapaccum("jacobi", sweeps, 2)(a, ca.MX.eye(n)))
+    clipped = ca.mtimes([v, ca.diag(ca.fmax(ca.diag(d), margin)), v.T])
+    return ca.Function("eigen_clip", [a], [0.5 * (clipped + clipped.T)])
+
+
 class RealTimeIteration:
     """``ITERATIONS`` SQP iterations of the NLP ``min f(w, p) s.t. lbx <= w <= ubx, lbg <= g(w, p) <= ubg`` with
     full steps (``step``); one of them (``iterate``):
 
-    From the iterate w and the multipliers (lam_x, lam_g), with H = convexify(hess_w (f + lam_g' g)):
+    From the iterate w and the multipliers (lam_x, lam_g), with H = hess_w (f + lam_g' g) convexified by
+    ``eigen_clip`` on its structurally nonzero rows and columns (the others, the slacks', get the margin):
 
         min_dw  1/2 dw' H dw + grad f' dw   s.t.  lbx - w <= dw <= ubx - w,  lbg - g <= J_g dw <= ubg - g
 
@@ -88,11 +133,16 @@ class RealTimeIteration:
     def __init__(self, nlp: dict, lbx, ubx, lbg, ubg, name: str = "mpc"):
         w, p, f, g = nlp["x"], nlp["p"], nlp["f"], nlp["g"]
         lam = ca.SX.sym("lam_g", g.numel())
-        hessian = ca.triu(ca.hessian(f + ca.dot(lam, g), w)[0])
-        derivatives = ca.Function("derivatives", [w, p, lam], [hessian, ca.gradient(f, w), g, ca.jacobian(g, w)])
+        hessian = ca.hessian(f + ca.dot(lam, g), w)[0]
+        curved = sorted(set(hessian.sparsity().get_col()))
+        flat = ca.DM([0.0 if i in curved else CLIP_MARGIN for i in range(w.numel())])
+        clip = eigen_clip(len(curved))
+        derivatives = ca.Function("derivatives", [w, p, lam],
+                                  [hessian[curved, curved], ca.gradient(f, w), g, ca.jacobian(g, w)])
         W, P, L = ca.MX.sym("w", w.numel()), ca.MX.sym("p", p.numel()), ca.MX.sym("lam_g", g.numel())
-        H, grad, gw, J = derivatives(W, P, L)
-        H = ca.triu2symm(ca.convexify(H, CONVEXIFY))
+        Hc, grad, gw, J = derivatives(W, P, L)
+        H = ca.MX(ca.diag(flat))
+        H[curved, curved] = clip(ca.densify(Hc))
         self.linearise = ca.Function(
             f"{name}_linearise", [W, P, L],
             [H, grad, J, ca.DM(lbx) - W, ca.DM(ubx) - W, ca.DM(lbg) - gw, ca.DM(ubg) - gw],
