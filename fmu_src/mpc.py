@@ -115,6 +115,17 @@ def eigen_clip(n: int, margin: float = CLIP_MARGIN, sweeps: int = JACOBI_SWEEPS)
     return ca.Function("eigen_clip", [a], [0.5 * (clipped + clipped.T)])
 
 
+def well_posed(qp: dict) -> bool:
+    """Whether a linearisation is a QP: H, grad f and J_g finite, no bound NaN, no lower bound +inf and no upper
+    bound -inf (infinite bounds of one-sided constraints are fine).  Data computed from an overflowing iterate or
+    parameter fail it, and the iteration fails rather than hand them to the QP solver; the C runs the same test."""
+    finite = all(np.all(np.isfinite(qp[k])) for k in ("h", "g", "a"))
+    lower, upper = np.concatenate([qp["lbx"].ravel(), qp["lba"].ravel()]), np.concatenate([qp["ubx"].ravel(),
+                                                                                            qp["uba"].ravel()])
+    return finite and not (np.any(np.isnan(lower)) or np.any(np.isnan(upper)) or np.any(lower == np.inf)
+                           or np.any(upper == -np.inf))
+
+
 class RealTimeIteration:
     """``ITERATIONS`` SQP iterations of the NLP ``min f(w, p) s.t. lbx <= w <= ubx, lbg <= g(w, p) <= ubg`` with
     full steps (``step``); one of them (``iterate``):
@@ -154,7 +165,9 @@ class RealTimeIteration:
         inputs unchanged with the status of a failure (``RTI_QP_FAILED``, ``RTI_EVALUATION_FAILED``)."""
         try:
             qp = self.linearise(w=w, p=p, lam_g=lam_g)
-        except RuntimeError:  # an evaluation error, e.g. the eigenvalue iteration did not converge
+        except RuntimeError:  # an evaluation error of casadi's
+            return w, lam_x, lam_g, RTI_EVALUATION_FAILED
+        if not well_posed({k: np.asarray(v) for k, v in qp.items()}):
             return w, lam_x, lam_g, RTI_EVALUATION_FAILED
         sol = self.qp(**qp, lam_x0=lam_x, lam_a0=lam_g)
         if not self.qp.stats()["success"]:

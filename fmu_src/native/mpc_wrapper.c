@@ -5,7 +5,8 @@
  * the generated entry points) comes from the table unicycle_mpc_variants of mpc_generated.h, written at build time
  * by fmu_src/native/mpc_codegen.py together with the generated functions.  This file holds no number of a design.
  *
- * An iteration: linearise(w, p, lam_g) gives the QP (H, grad f, J_g and the bounds of dw); qp solves it (DAQP,
+ * An iteration: linearise(w, p, lam_g) gives the QP (H, grad f, J_g and the bounds of dw), which must be well posed
+ * (finite data, no NaN or wrong-signed infinite bound: mpc.well_posed); qp solves it (DAQP,
  * cold start; its generated function returns non-zero when DAQP does not report an optimum); the new iterate is
  * w + dw with the QP's multipliers, accepted when every number is finite, exactly as RealTimeIteration.iterate;
  * a failure in any iteration fails the solve, the caller's arrays unchanged.
@@ -163,6 +164,22 @@ static double now_s(void) {
     return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
 }
 
+/* every bound of n not NaN, and not +inf when a lower bound, not -inf when an upper one */
+static int bounds_ok(const double *x, int n, int lower) {
+    int i;
+    for (i = 0; i < n; i++)
+        if (isnan(x[i]) || x[i] == (lower ? INFINITY : -INFINITY)) return 0;
+    return 1;
+}
+
+/* the linearisation in m->qp is a QP: H, grad f, J_g finite, the bounds as bounds_ok (mpc.well_posed) */
+static int well_posed(const UnicycleMPC *m) {
+    const UnicycleMPCVariant *v = m->v;
+    return all_finite(m->qp[QP_H], v->nnz_h) && all_finite(m->qp[QP_G], v->n_w) && all_finite(m->qp[QP_A], v->nnz_a)
+        && bounds_ok(m->qp[QP_LBX], v->n_w, 1) && bounds_ok(m->qp[QP_UBX], v->n_w, 0)
+        && bounds_ok(m->qp[QP_LBA], v->n_g, 1) && bounds_ok(m->qp[QP_UBA], v->n_g, 0);
+}
+
 /* one SQP iteration from (w, lam_x, lam_g) into m->dw, m->lam_x, m->lam_a: 0 done, 1 an evaluation error or no
  * optimal QP */
 static int iterate(UnicycleMPC *m, const double *p, const double *w, const double *lam_x, const double *lam_g) {
@@ -174,6 +191,7 @@ static int iterate(UnicycleMPC *m, const double *p, const double *w, const doubl
     m->arg[2] = lam_g;
     for (i = 0; i < QP_N_PARTS; i++) m->res[i] = m->qp[i];
     if (v->linearise.eval(m->arg, m->res, m->iw, m->work, m->mem_linearise)) return 1;
+    if (!well_posed(m)) return 1;
     /* qp: h, g, a, lba, uba, lbx, ubx, x0 (0), lam_x0, lam_a0, q, p -> x, cost, lam_a, lam_x */
     m->arg[0] = m->qp[QP_H];
     m->arg[1] = m->qp[QP_G];
