@@ -3,6 +3,7 @@
     python docs/figures.py                        # the cheap blocks: seconds to a minute each
     python docs/figures.py --expensive            # every block: the campaign and the benchmarks take up to an hour
     python docs/figures.py --only campaign --tiny # some blocks, at a small size that only shows they work
+    python docs/figures.py --expensive --work DIR # the campaigns kept in DIR (rti/, ipopt/): a rerun resumes them
 
 A page holds each block once, as ``<!-- figures:NAME -->`` ... ``<!-- /figures -->``; the script replaces what lies
 between the two markers and nothing else, so nothing inside a block is typed by hand.
@@ -110,6 +111,9 @@ class Runs:
     fmu_dir: Path | None
     tiny: bool
     pages: Path = ROOT
+    #: where the campaign blocks keep their campaign folders (``rti/``, ``ipopt/``, as ``bench_campaign.py --work``):
+    #: the ``campaign`` block's run is ``rti/``, and a later call resumes or reads them back; None: temporary folders
+    work: Path | None = None
 
     def __post_init__(self):
         self._results = {}
@@ -480,7 +484,9 @@ def campaign(runs: Runs) -> list[str]:
     shipped = load_campaign("default")
     chosen = shipped.with_overrides(cases=4) if runs.tiny else shipped
     with tempfile.TemporaryDirectory(prefix="figures-campaign-") as tmp:
-        result = sweep(chosen, Path(tmp) / "campaign", workers=2)
+        kept = runs.work is not None and not runs.tiny
+        folder = runs.work / "rti" if kept else Path(tmp) / "campaign"
+        result = sweep(chosen, folder, workers=2, resume=kept and folder.exists())
     doc, rows = result.document, result.rows
     params = (f"`unicycle-cosim sweep default --workers 2{' --cases 4' if runs.tiny else ''}`, {chosen.cases} "
               f"cases of {chosen.stop_time:g} s, {doc['run']['wall_time_s'] / 60:.1f} min; rates with 95 % Wilson "
@@ -595,7 +601,8 @@ def _cell(x) -> str:
 def mpc_campaign(runs: Runs) -> list[str]:
     """docs/performance.md: the default campaign with the real-time iterations against IPOPT
     (``benchmarks/bench_campaign.py``)."""
-    args = ["--cases", "2", "--wcet-cases", "1", "--check-cases", "1", "--repeat", "1"] if runs.tiny else []
+    args = ["--cases", "2", "--wcet-cases", "1", "--check-cases", "1", "--repeat", "1"] if runs.tiny else \
+        (["--work", str(runs.work)] if runs.work is not None else [])
     before = machine()
     r = benchmark("bench_campaign.py", args)
     w = r["wcet"]
@@ -725,6 +732,8 @@ def main(argv=None) -> int:
                                                              "this repository)")
     ap.add_argument("--list", choices=("cheap", "expensive"), help="print the names of the cheap or expensive "
                                                                     "blocks and stop")
+    ap.add_argument("--work", type=Path, help="keep the campaign blocks' campaign folders here and resume them on a "
+                                              "later call (default: temporary folders)")
     ap.add_argument("--probe", nargs=2, metavar=("SEED", "SOLVER"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore")
@@ -739,7 +748,7 @@ def main(argv=None) -> int:
         where = locate(args.pages, names)
     except ValueError as exc:
         ap.exit(2, f"figures.py: {exc}\n")
-    regenerate(where, Runs(fmu_dir=args.fmu_dir, tiny=args.tiny, pages=args.pages),
+    regenerate(where, Runs(fmu_dir=args.fmu_dir, tiny=args.tiny, pages=args.pages, work=args.work),
                log=lambda s: print(s, file=sys.stderr))
     return 0
 
