@@ -5,7 +5,7 @@
 Each command runs as a child process (the console script next to this Python, else ``python -m orchestrator.cli``);
 prints one JSON document with the median and the spread of ``--repeat`` wall times per command, and the cumulative
 import time of ``orchestrator.cli`` measured with ``python -X importtime`` (median over ``--repeat`` children).
-No assertions: the numbers are for the report and the README.
+No assertions: the numbers are for the report and the pages (docs/figures.py).
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@
 
 Every case is the paper preset with its reference (and, where the reference needs it, nothing else) replaced; each is
 loaded with every stop time.  Prints one JSON document: per case and stop time the best of ``--repeat`` wall times
-the computed reference bounds and the number of grid cells refined per bound.  No assertions: the numbers are for the report and the README.
+the computed reference bounds and the number of grid cells refined per bound.  No assertions: the numbers are for the report and the pages (docs/figures.py).
 """
 
 from __future__ import annotations

@@ -15,7 +15,7 @@ before the report) and ``wall_time_s`` the whole call.
   I/O), i.e. how much of two cores the machine offers at that moment (2.0 on an idle 2-core machine).
 
 Prints one JSON document with the figures of every round, the CPU and the load average before and after.  No
-assertions: the numbers are for the README.
+assertions: the numbers are for the pages (docs/figures.py).
 """
 
 from __future__ import annotations

@@ -69,7 +69,7 @@ QP_SOLVER = "daqp"
 #: SQP iterations per sample, a fixed number (no convergence test, whose verdict could flip with rounding noise).
 #: One (the classic real-time iteration) left cases of the default campaign in the MPC for the whole 40 s that
 #: IPOPT settles in 3.6 s (case 592) or 22 s (case 215); with three, eight of the nine cases one left unsettled
-#: settle within its criteria (case 346 reaches 0.05 at 21.3 s, IPOPT at 20.0 s) (README, MPC)
+#: settle within its criteria (case 346 reaches 0.05 at 21.3 s, IPOPT at 20.0 s) (docs/performance.md, MPC)
 ITERATIONS = 3
 #: statuses of a real-time iteration
 RTI_OK, RTI_QP_FAILED, RTI_EVALUATION_FAILED = "QP_Solved", "QP_Failed", "Evaluation_Failed"

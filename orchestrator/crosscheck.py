@@ -166,8 +166,8 @@ def _readme(model: str, scenario, variant: str, has_inputs: bool) -> str:
             f"{model}_ref.csv: the FMU's outputs every {OUTPUT_INTERVAL:g} s over [0, {STOP_TIME:g}] s with "
             f"{source}, stepped at {STEP:g} s by {TOOL}'s own master; mpc_solve_time (a measured wall time) is "
             "left out.\n"
-            "The FMU needs the CPython 3.11 installation that built it (see the project's README, 'Using the FMUs "
-            "in another tool').\n")
+            "The FMU needs the CPython 3.11 installation that built it (see the project's docs/other-tools.md, 'What the "
+            "target machine needs').\n")
 
 
 if __name__ == "__main__":

@@ -15,7 +15,7 @@ import pytest
 
 TESTS = Path(__file__).resolve().parent
 #: Multiplies the example counts of the fuzz tests: 1 in CI; a longer campaign sets e.g.
-#: ``UNICYCLE_FUZZ_SCALE=10`` (see README, Fuzzing).
+#: ``UNICYCLE_FUZZ_SCALE=10`` (see docs/other-tools.md, Fuzzing).
 FUZZ_SCALE = max(1, int(os.environ.get("UNICYCLE_FUZZ_SCALE", "1")))
 
 
