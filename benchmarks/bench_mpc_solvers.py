@@ -1,4 +1,4 @@
-"""Benchmark of the MPC's two solvers, rti (the real-time iteration, the default: one SQP iteration per sample, DAQP
+"""Benchmark of the MPC's two solvers, rti (the real-time iteration, the default: ``fmu_src.mpc.ITERATIONS`` SQP iterations per sample, DAQP
 QP) and ipopt (solved to convergence, the reference), and of rti as casadi-generated C, on the 40 s paper scenario
 and seeded random cases (``tests/cases.py``), corrected variant, in-process engine.
 
@@ -184,7 +184,7 @@ def summarise(result: dict) -> dict:
         "solve_time": _stats_ms([s["time_s"] for s in solves]),
         "solves": len(solves), "failed_solves": sum(not s["success"] for s in solves), "statuses": statuses,
         "iterations_median_max": ([float(np.median(iterations)), max(iterations)] if iterations
-                                  else "one SQP iteration per solve"),
+                                  else f"{mpc_module.ITERATIONS} SQP iterations per solve"),
         "runs_with_failures": sum(r["mpc_failures"] > 0 for r in rows),
         "runs_satisfied": sum(r["satisfied"] for r in rows), "runs": len(rows),
         "final_error_norm_max": max(finals), "final_error_norm_median": float(np.median(finals)),

@@ -180,7 +180,7 @@ static int well_posed(const UnicycleMPC *m) {
         && bounds_ok(m->qp[QP_LBA], v->n_g, 1) && bounds_ok(m->qp[QP_UBA], v->n_g, 0);
 }
 
-/* one SQP iteration from (w, lam_x, lam_g) into m->dw, m->lam_x, m->lam_a: 0 done, 1 an evaluation error or no
+/* one of the solve's SQP iterations, from (w, lam_x, lam_g) into m->dw, m->lam_x, m->lam_a: 0 done, 1 an evaluation error or no
  * optimal QP */
 static int iterate(UnicycleMPC *m, const double *p, const double *w, const double *lam_x, const double *lam_g) {
     const UnicycleMPCVariant *v = m->v;
