@@ -7,16 +7,18 @@ Both build their NLP once, as one symbolic problem solved by either of two solve
     real-time iterations (``RealTimeIteration``): a fixed number (``ITERATIONS``) of SQP iterations per sample with
     full steps, warm-started from the previous sample's solution and multipliers; the exact Hessian of the
     Lagrangian is made positive definite by eigenvalue clipping (``eigen_clip``: a fixed number of cyclic Jacobi
-    sweeps), and each QP is solved by the dense active-set solver DAQP (casadi's ``daqp`` conic).  The work per sample is bounded (``ITERATIONS``
-    linearisations and QPs, each QP of at most DAQP's iteration limit); the native controller FMU runs the same two
-    casadi functions as generated C (``fmu_src.native.mpc_codegen``), to the last bit.
+    sweeps), and each QP is solved by the dense active-set solver DAQP (casadi's ``daqp`` conic).  The work per
+    sample is bounded (``ITERATIONS`` linearisations and QPs, each QP of at most DAQP's iteration limit); the native
+    controller FMU runs the same two casadi functions as generated C (``fmu_src.native.mpc_codegen``), to the last
+    bit.
 ``"ipopt"``
     casadi's IPOPT interface (interior point) solved to convergence, warm-started from the previous solution and
     multipliers: the reference solution of the same NLP.
 
 Success rule. rti: every iteration's QP was solved to optimality (DAQP's exit flag, casadi's ``success``), its
-linearisation evaluated without error and every number of the new iterate and multipliers is finite. Since the corrected MPC's only hard constraints are linear in
-the controls and every state constraint is soft, its QP is feasible by construction, so a failure is a genuine one;
+linearisation evaluated without error and is a QP (``well_posed``) and every number of the new iterate and
+multipliers is finite.  Since the corrected MPC's only hard constraints are linear in the controls and every state
+constraint is soft, its QP is feasible by construction, so a failure is a genuine one;
 the Problem 1 of the paper variants keeps its hard constraints (as the paper writes it), so there an infeasible QP
 is a failure. ipopt: the solver reports convergence and every number is finite. An optional wall-clock budget
 (``time_budget_s``) counts a slower solve as failed, which makes runs depend on the machine.
