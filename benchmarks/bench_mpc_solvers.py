@@ -1,6 +1,6 @@
 """Benchmark of the MPC's two solvers, rti (the real-time iteration, the default: ``fmu_src.mpc.ITERATIONS`` SQP
-iterations per sample, DAQP QP) and ipopt (solved to convergence, the reference), and of rti as casadi-generated C, on the 40 s paper scenario
-and seeded random cases (``tests/cases.py``), corrected variant, in-process engine.
+iterations per sample, DAQP QP) and ipopt (solved to convergence, the reference), and of rti as casadi-generated C,
+on the 40 s paper scenario and seeded random cases (``tests/cases.py``), corrected variant, in-process engine.
 
     python benchmarks/bench_mpc_solvers.py [--cases 20] [--replays 3] [--json out.json]
 
