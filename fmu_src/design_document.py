@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .interface import VARIANTS
 from .outputs import TOOL
 
-VARIANTS = ("paper", "paper-published", "corrected")
 DEFAULT_VARIANT = "corrected"
 #: the MPC's NLP solvers (``mpc.solver`` of the scenario and of the design; ``fmu_src.mpc``): the real-time
 #: iteration (the default, and what the native controller FMU runs as generated C), or IPOPT solved to convergence

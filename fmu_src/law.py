@@ -29,23 +29,13 @@ import numpy as np
 
 from .design_document import Design
 from .errors import tracking_errors
+from .interface import FEEDBACK, MPC, MPC_STATUS_CODES
 from .mpc import IntervalMPC, MPCResult, SlidingMPC
 from .reference import ReferenceSample
-
-FEEDBACK, MPC = 0, 1
-MPC_STATUS_CODES = {"none": 0, "solved": 1, "failed": 2, "infeasible_empty_terminal_set": 3}
 
 
 class LawInputError(ValueError):
     """A non-finite or otherwise unusable input to the law; the message names it."""
-
-
-#: Names of the law's diagnostic signals, in the order of ``Diagnostics.values()`` (the controller FMU's outputs).
-DIAGNOSTIC_NAMES = (
-    "e1", "e2", "e3", "s_norm", "u0_1", "u0_2", "u1_1", "u1_2", "zeta", "mode", "V_z", "mpc_status",
-    "mpc_solve_time", "mpc_calls", "mpc_failures", "saturated_v", "saturated_omega",
-    "z_lower_1", "z_lower_2", "z_lower_3", "z_upper_1", "z_upper_2", "z_upper_3", "included",
-)
 
 
 @dataclass(slots=True)
@@ -74,7 +64,8 @@ class Diagnostics:
         return norm2(self.s[0], self.s[1])
 
     def values(self) -> tuple:
-        """The signals named by ``DIAGNOSTIC_NAMES``, as numbers."""
+        """The signals named by ``fmu_src.interface.DIAGNOSTIC_NAMES`` (the controller FMU's outputs), in that
+        order, as numbers."""
         e, u0, u1, z = self.e, self.u0, self.u1, self.z
         return (e[0], e[1], e[2], norm2(self.s[0], self.s[1]), u0[0], u0[1], u1[0], u1[1], self.zeta,
                 self.mode, self.V_z, self.mpc_status, self.mpc_solve_time, self.mpc_calls, self.mpc_failures,

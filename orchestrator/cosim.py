@@ -36,11 +36,11 @@ from fmpy.fmi2 import (FMU2Slave, fmi2Boolean, fmi2CallbackAllocateMemoryTYPE, f
 from fmpy import calloc, free
 from fmpy.logging import addLoggerProxy
 
-from fmu_src.law import DIAGNOSTIC_NAMES
+from fmu_src.interface import ELEMENTS, RECORDED, SAMPLED, SEQUENTIAL_ORDER, inputs_of
 from fmu_src.outputs import TOOL, Stop, scratch
 
 from . import FMU_KINDS
-from .results import COMMANDS, POSE, REFERENCE, to_array
+from .results import row, to_array
 
 
 #: the folder the FMUs of each kind (``orchestrator.FMU_KINDS``) are built into by default
@@ -184,6 +184,46 @@ class Port:
                 raise self.slave.error(f"fmi2Set{typ}", "error status")
 
 
+def _run_loop(slaves: dict[str, Slave], gauss_seidel: bool, n: int, step: float, stop_time: float, rows: list,
+              progress, stop: Stop) -> float:
+    """Step the started ``slaves`` ({element: Slave}) through the points t_0..t_N (N = ``n``), appending one result
+    row per point to ``rows``; return the wall time of the loop.
+
+    Every element is stepped in ``SEQUENTIAL_ORDER``, its inputs set first from the loop's connections
+    (``inputs_of``): Gauss-Seidel takes the outputs as they are at that moment (the controller's fresh command
+    into the plant), Jacobi the outputs of the previous point.  The sampled elements (``SAMPLED``, the controller)
+    are stepped at t_N too, the others N times; a row holds the values at t_k: a sampled element's after its step
+    at t_k, the others' before theirs."""
+    outs = {e: s.port(RECORDED[e], "out") for e, s in slaves.items()}
+    feeds = {e: [(c.source, RECORDED[c.source].index(c.source_var)) for c in inputs_of(e)] for e in slaves}
+    ins = {e: slaves[e].port([c.target_var for c in inputs_of(e)], "in") for e in slaves if feeds[e]}
+    for p in (*outs.values(), *ins.values()):
+        p.bind()
+    plan = [(e, slaves[e], ins.get(e), feeds[e], outs[e], e in SAMPLED) for e in SEQUENTIAL_ORDER]
+    every = max(1, n // 1000)
+    t0 = time.perf_counter()
+    latest = {e: p.get() for e, p in outs.items()}
+    for k in range(n + 1):
+        t = k * step
+        if stop.requested:
+            stop.check(f"at t = {t:.6g} s of {stop_time:g} s")
+        last = k == n
+        before = latest
+        latest = dict(before)
+        source = latest if gauss_seidel else before
+        for element, slave, port_in, feed, port_out, sampled in plan:
+            if last and not sampled:
+                continue
+            if port_in is not None:
+                port_in.set([source[e][i] for e, i in feed])
+            slave.step(t, step)
+            latest[element] = port_out.get()
+        rows.append(row(t, {e: latest[e] if e in SAMPLED else before[e] for e in RECORDED}))
+        if progress is not None and k % every == 0:
+            progress(t, stop_time)
+    return time.perf_counter() - t0
+
+
 def simulate(scenario, variant: str, stop_time: float, step: float, master: str = "gauss-seidel",
              fmu_dir=None, progress=None, allow_unverified: bool = False, stop: Stop | None = None,
              scratch_beside=None, kind: str = "python"):
@@ -214,63 +254,18 @@ def simulate(scenario, variant: str, stop_time: float, step: float, master: str 
     fmu_dir = Path(fmu_dir or DEFAULT_FMU_DIRS[kind])
     paths = package.ensure_built(scenario, variant, fmu_dir, allow_unverified=allow_unverified, stop=stop)
     n = int(round(stop_time / step))
-    every = max(1, n // 1000)
     rows = []
     with scratch(scratch_beside or Path(tempfile.gettempdir()) / TOOL) as workdir:
         slaves = []
         try:
-            for name, instance in (("UnicycleReference", "reference"), ("UnicycleController", "controller"),
-                                   ("UnicyclePlant", "plant")):
+            for element, model in ELEMENTS.items():
                 stop.check("while loading the FMUs")
-                slaves.append(Slave(paths[name], instance, workdir))
+                slaves.append(Slave(paths[model], element, workdir))
             for s in slaves:
                 stop.check("while loading the FMUs")
                 s.start(0.0)
-            ref, ctrl, plant = slaves
-            ref_out = ref.port(REFERENCE, "out")
-            ctrl_in = ctrl.port((*POSE, *REFERENCE), "in")
-            ctrl_out = ctrl.port((*COMMANDS, *DIAGNOSTIC_NAMES), "out")
-            plant_in = plant.port(COMMANDS, "in")
-            plant_out = plant.port(POSE, "out")
-            for p in (ref_out, ctrl_in, ctrl_out, plant_in, plant_out):
-                p.bind()
-            t0 = time.perf_counter()
-            pose, refv = plant_out.get(), ref_out.get()
-            if master == "gauss-seidel":
-                for k in range(n + 1):
-                    t = k * step
-                    if stop.requested:
-                        stop.check(f"at t = {t:.6g} s of {stop_time:g} s")
-                    ctrl_in.set(pose + refv)
-                    ctrl.step(t, step)
-                    cmd = ctrl_out.get()
-                    rows.append((t, *pose, *refv, *cmd))
-                    if k < n:
-                        plant_in.set(cmd[:2])
-                        plant.step(t, step)
-                        ref.step(t, step)
-                        pose, refv = plant_out.get(), ref_out.get()
-                    if progress is not None and k % every == 0:
-                        progress(t, stop_time)
-            else:
-                cmd = ctrl_out.get()
-                for k in range(n + 1):
-                    t = k * step
-                    if stop.requested:
-                        stop.check(f"at t = {t:.6g} s of {stop_time:g} s")
-                    ctrl_in.set(pose + refv)
-                    plant_in.set(cmd[:2])
-                    ctrl.step(t, step)
-                    if k < n:
-                        plant.step(t, step)
-                        ref.step(t, step)
-                    cmd = ctrl_out.get()
-                    rows.append((t, *pose, *refv, *cmd))
-                    if k < n:
-                        pose, refv = plant_out.get(), ref_out.get()
-                    if progress is not None and k % every == 0:
-                        progress(t, stop_time)
-            wall = time.perf_counter() - t0
+            wall = _run_loop(dict(zip(ELEMENTS, slaves)), master == "gauss-seidel", n, step, stop_time, rows,
+                             progress, stop)
         finally:
             for s in slaves:
                 try:

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from fmu_src.outputs import Staged
-from fmu_src.systems.loop import COMMANDS, POSE, REFERENCE
+from fmu_src.interface import COMMANDS, POSE, REFERENCE
 
 TOOL = "unicycle-cosim"
 STOP_TIME, STEP, OUTPUT_INTERVAL, REL_TOL = 4.0, 1e-3, 1e-2, 1e-4

@@ -1,4 +1,6 @@
-"""The closed loop without FMUs: reference, law and plant (1) stepped in one Python loop by explicit Euler."""
+"""The closed loop without FMUs: reference, law and plant (1) stepped in one Python loop by explicit Euler, in the
+Gauss-Seidel order of ``fmu_src.interface.SEQUENTIAL_ORDER`` (the law reads the pose and the reference at t_k,
+its command drives the plant over [t_k, t_k + h)), recording what a master records (``interface.RECORDED``)."""
 
 from __future__ import annotations
 
@@ -8,7 +10,7 @@ from fmu_src.law import ControlLaw
 from fmu_src.outputs import Stop
 from plant_model import UnicyclePlant
 
-from .results import to_array
+from .results import row, to_array
 
 
 def simulate(scenario, design, stop_time: float, step: float, progress=None, stop: Stop | None = None):
@@ -39,7 +41,7 @@ def simulate(scenario, design, stop_time: float, step: float, progress=None, sto
         pose = plant.pose
         rv = (r.x, r.y, r.theta, r.v, r.omega)
         v, w, diag = law.step(t, pose, rv, step)
-        append((t, *pose, *rv, v, w, *diag.values()))
+        append(row(t, {"plant": pose, "reference": rv, "controller": (v, w, *diag.values())}))
         if k < n:
             plant.step(t, step, v, w)
         if progress is not None and k % every == 0:

@@ -1,4 +1,9 @@
-"""Result signals as a structured numpy array with a time column, and the fmi-cross-check CSV format."""
+"""Result signals as a structured numpy array with a time column, and the fmi-cross-check CSV format.
+
+The columns are the time and what a master records of the loop (``fmu_src.interface.RECORDED``): the pose, the
+reference, the commands and the law's diagnostics, under the FMU variable names; a diagnostic of FMI type Integer
+or Boolean is an integer column.
+"""
 
 from __future__ import annotations
 
@@ -7,18 +12,23 @@ from pathlib import Path
 
 import numpy as np
 
-from fmu_src.law import DIAGNOSTIC_NAMES
+from fmu_src.interface import COMMANDS, DIAGNOSTICS, POSE, RECORDED, REFERENCE
 
-POSE = ("x", "y", "theta")
-REFERENCE = ("x_d", "y_d", "theta_d", "v_d", "omega_d")
-COMMANDS = ("v", "omega")
+__all__ = ["COLUMNS", "COMMANDS", "POSE", "REFERENCE", "dtype", "read_csv", "row", "to_array", "write_csv",
+           "write_violations"]
+
 #: Columns of every result, in order; names are the FMU variable names.
-COLUMNS = ("time", *POSE, *REFERENCE, *COMMANDS, *DIAGNOSTIC_NAMES)
-_INTEGER = {"mode", "mpc_status", "mpc_calls", "mpc_failures", "saturated_v", "saturated_omega", "included"}
+COLUMNS = ("time", *(name for names in RECORDED.values() for name in names))
+_INTEGER = frozenset(d.name for d in DIAGNOSTICS if d.type in ("Integer", "Boolean"))
 
 
 def dtype() -> np.dtype:
     return np.dtype([(name, np.int64 if name in _INTEGER else np.float64) for name in COLUMNS])
+
+
+def row(t: float, recorded: dict) -> tuple:
+    """One row of ``COLUMNS`` at time ``t`` from {element: its values at t in ``RECORDED[element]`` order}."""
+    return (t, *(value for element in RECORDED for value in recorded[element]))
 
 
 def to_array(rows: list[tuple]) -> np.ndarray:

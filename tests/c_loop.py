@@ -1,5 +1,5 @@
 """The C loop master ``tests/host/fmi2_loop.c``: compiled once, its command line built from the loop's wiring
-(``fmu_src.systems.loop``) and the FMUs' own model descriptions, so that it runs any three FMUs with the product's
+(``fmu_src.interface``) and the FMUs' own model descriptions, so that it runs any three FMUs with the product's
 variable names (the pythonfmu FMUs, or native ones), with parameters set by name (``--set``), and its figures read
 back from its standard output (``loop_figures``)."""
 from __future__ import annotations
@@ -13,8 +13,7 @@ import pytest
 from fmpy import read_model_description
 
 from orchestrator.hosts import empty_environment
-from fmu_src.law import DIAGNOSTIC_NAMES
-from fmu_src.systems.loop import COMMANDS, CONNECTIONS, ELEMENTS, POSE, REFERENCE, SEQUENTIAL_ORDER
+from fmu_src.interface import COMMANDS, CONNECTIONS, DIAGNOSTIC_NAMES, ELEMENTS, POSE, REFERENCE, SEQUENTIAL_ORDER
 
 SOURCE = Path(__file__).resolve().parent / "host" / "fmi2_loop.c"
 _TYPE = {"Real": "r", "Integer": "i", "Boolean": "b", "String": "s"}

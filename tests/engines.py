@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fmu_src.law import DIAGNOSTIC_NAMES
+from fmu_src.interface import DIAGNOSTIC_NAMES
 from orchestrator.results import COLUMNS, COMMANDS, POSE, REFERENCE, dtype
 
 #: the columns that come from the controller (one step behind the plant's in an engine's record)

@@ -72,6 +72,7 @@ from hypothesis import strategies as st
 from fmu_src.fmi import package
 from fmu_src.outputs import MARKER, TOOL, marker_text
 from fmu_src.scenario import Scenario
+from fmu_src.systems.write import FILES as SYSTEM_FILES
 from orchestrator import cli
 
 EXE = Path(sys.executable).parent / "unicycle-cosim"
@@ -618,7 +619,7 @@ def fake_builds(monkeypatch):
     def write_system_files(out_dir, scenario):
         if state["on"]:
             return real_systems(out_dir, scenario)
-        paths = [Path(out_dir) / name for name in package.SYSTEM_FILES]
+        paths = [Path(out_dir) / name for name in SYSTEM_FILES]
         for path in paths:
             path.write_bytes(b"stand-in system file of tests/test_cli_fuzz.py\n")
         return paths

@@ -22,7 +22,7 @@ import pytest
 from c_loop import compile_loop, run_loop
 from engines import CONTROLLER_COLUMNS, WALL_TIME, align, flat, jacobi_on, libcosim_run, max_differences
 
-from fmu_src.systems.loop import OUTPUTS, REFERENCE
+from fmu_src.interface import OUTPUTS, REFERENCE
 from orchestrator import cosim
 from orchestrator.results import COLUMNS, read_csv
 from orchestrator.summary import summarise

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from fmu_src.design import VARIANTS, design
-from fmu_src.law import DIAGNOSTIC_NAMES, FEEDBACK, ControlLaw, CorrectedLaw, LawInputError, PaperLaw
+from fmu_src.interface import DIAGNOSTIC_NAMES
+from fmu_src.law import FEEDBACK, ControlLaw, CorrectedLaw, LawInputError, PaperLaw
 from plant_model import UnicyclePlant
 
 _SOLVE_TIME = DIAGNOSTIC_NAMES.index("mpc_solve_time")  # wall-clock, the only non-deterministic output

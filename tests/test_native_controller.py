@@ -35,7 +35,7 @@ import pytest
 from cases import random_case
 
 from fmu_src.design import design as make_design
-from fmu_src.law import DIAGNOSTIC_NAMES
+from fmu_src.interface import DIAGNOSTIC_NAMES
 from fmu_src.scenario import Scenario
 from orchestrator import inprocess
 from orchestrator.api import run

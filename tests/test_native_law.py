@@ -29,7 +29,7 @@ from cases import Nudged, random_case
 from fmu_src.design import design as make_design
 from fmu_src.design_document import VARIANTS
 from fmu_src.fmi.controller import _DESIGN_NUMBERS
-from fmu_src.law import DIAGNOSTIC_NAMES
+from fmu_src.interface import DIAGNOSTIC_NAMES
 from fmu_src.native import mpc_codegen
 from fmu_src.native.compiler import CACHE_VARIABLE, CompileError, compile_shared
 from fmu_src.native.design_header import DesignHeaderError, header_text, write_design_header

@@ -27,7 +27,8 @@ from orchestrator.hosts import empty_environment
 from fmu_src.design import Design
 from fmu_src.fmi.model_description import validate_xsd
 from fmu_src.fmi.package import build_all
-from fmu_src.law import DIAGNOSTIC_NAMES, ControlLaw
+from fmu_src.interface import DIAGNOSTIC_NAMES
+from fmu_src.law import ControlLaw
 from fmu_src.scenario import Scenario
 
 TESTS = Path(__file__).resolve().parent

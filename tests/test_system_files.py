@@ -11,7 +11,7 @@ from lxml import etree
 
 from fmu_src.fmi.package import STAMP, build_all, ensure_built, is_current, start_values
 from fmu_src.systems import container, osp, ssp
-from fmu_src.systems.loop import CONNECTIONS, ELEMENTS, OUTPUTS
+from fmu_src.interface import CONNECTIONS, ELEMENTS, OUTPUTS
 from fmu_src.systems.variables import SystemFileError
 
 NS = {"ssd": ssp.SSD, "ssc": ssp.SSC, "ssv": ssp.SSV, "o": osp.NAMESPACE, "osp": ssp.OSP_ANNOTATIONS}

@@ -7,63 +7,23 @@ internal sub-steps; (v, omega) are held over a step.
 
 from __future__ import annotations
 
-from fmu_src.fmi import BaseSlave, Var
+from fmu_src.fmi import BaseSlave
+from fmu_src.interface import MAX_SUBSTEPS, PERTURBATION_KINDS, PLANT_MODEL
 import plant_model
 from plant_model import perturbation_from_dict
 from plant_model.perturbations import check_admissible
 
-_KINDS = ("constant", "sinusoid", "piecewise_random")
-#: Most internal sub-steps per communication step (each costs an Euler or RK4 step: more would let a parameter
-#: keep the host waiting; found by the FMU fuzz with substeps = 2^31 - 1).
-MAX_SUBSTEPS = 10_000
-
-
-def _profile_vars(i: int, default: dict) -> tuple:
-    p = f"d{i}"
-    return (
-        Var(f"{p}_kind", "parameter", "fixed", "String", None,
-            f"Kind of d{i}(t): constant, sinusoid or piecewise_random", default["kind"]),
-        Var(f"{p}_value", "parameter", "fixed", "Real", None, f"constant: d{i} = value", 0.0),
-        Var(f"{p}_offset", "parameter", "fixed", "Real", None, f"sinusoid: offset a of d{i}", default["offset"]),
-        Var(f"{p}_amplitude", "parameter", "fixed", "Real", None, f"sinusoid: amplitude b of d{i}",
-            default["amplitude"]),
-        Var(f"{p}_frequency", "parameter", "fixed", "Real", "rad/s", f"sinusoid: angular frequency w of d{i}",
-            default["frequency"]),
-        Var(f"{p}_phase", "parameter", "fixed", "Real", "rad", f"sinusoid: phase phi of d{i}", default["phase"]),
-        Var(f"{p}_low", "parameter", "fixed", "Real", None, f"piecewise_random: lowest value of d{i}", 0.0),
-        Var(f"{p}_high", "parameter", "fixed", "Real", None, f"piecewise_random: highest value of d{i}", 0.0),
-        Var(f"{p}_hold", "parameter", "fixed", "Real", "s", f"piecewise_random: hold time of d{i}", 1.0),
-        Var(f"{p}_seed", "parameter", "fixed", "Integer", None, f"piecewise_random: seed of d{i}", 0),
-    )
-
-
 class UnicyclePlant(BaseSlave):
-    description = "Perturbed unicycle kinematics, eq. (1): multiplicative perturbations d1, d2 on the inputs"
-    VARIABLES = (
-        Var("x0", "parameter", "fixed", "Real", "m", "Initial position x", 1.5),
-        Var("y0", "parameter", "fixed", "Real", "m", "Initial position y", 1.5),
-        Var("theta0", "parameter", "fixed", "Real", "rad", "Initial heading", 1.5),
-        Var("d_max", "parameter", "fixed", "Real", None, "Upper bound of d1, d2 (0 < d_max < 1)", 0.6),
-        *_profile_vars(1, {"kind": "sinusoid", "offset": 0.5, "amplitude": 0.1, "frequency": 3.0, "phase": 0.0}),
-        *_profile_vars(2, {"kind": "sinusoid", "offset": 0.5, "amplitude": 0.1, "frequency": 1.0,
-                           "phase": 1.5707963267948966}),
-        Var("method", "parameter", "fixed", "String", None, "Integration method: euler or rk4", "euler"),
-        Var("substeps", "parameter", "fixed", "Integer", None,
-            f"Internal sub-steps per communication step (1 to {MAX_SUBSTEPS})", 1),
-        Var("v", "input", "continuous", "Real", "m/s", "Linear velocity command", 0.0),
-        Var("omega", "input", "continuous", "Real", "rad/s", "Angular velocity command", 0.0),
-        Var("x", "output", "continuous", "Real", "m", "Position x"),
-        Var("y", "output", "continuous", "Real", "m", "Position y"),
-        Var("theta", "output", "continuous", "Real", "rad", "Heading (continuous, not wrapped)"),
-        Var("d1", "output", "continuous", "Real", None, "Perturbation d1 at the current time"),
-        Var("d2", "output", "continuous", "Real", None, "Perturbation d2 at the current time"),
-    )
+    """The variables of ``fmu_src.interface.PLANT_MODEL``."""
+
+    description = PLANT_MODEL.description
+    VARIABLES = PLANT_MODEL.variables
 
     def _profile(self, i: int):
         p = f"d{i}"
         kind = getattr(self, f"{p}_kind")
-        if kind not in _KINDS:
-            raise ValueError(f"parameter '{p}_kind' = {kind!r} must be one of {', '.join(_KINDS)}")
+        if kind not in PERTURBATION_KINDS:
+            raise ValueError(f"parameter '{p}_kind' = {kind!r} must be one of {', '.join(PERTURBATION_KINDS)}")
         fields = {"constant": ("value",), "sinusoid": ("offset", "amplitude", "frequency", "phase"),
                   "piecewise_random": ("low", "high", "hold", "seed")}[kind]
         spec = {"kind": kind, **{f: getattr(self, f"{p}_{f}") for f in fields}}

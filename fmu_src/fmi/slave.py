@@ -87,11 +87,13 @@ import threading
 import traceback
 from array import array
 from pathlib import Path
-from typing import Any, Dict, List, NamedTuple, Optional, Sequence
+from typing import Any, Dict, List, Optional, Sequence
 
 from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 from pythonfmu.variables import Boolean, Integer, Real, String
+
+from fmu_src.interface import Var
 
 from . import state
 
@@ -121,7 +123,6 @@ HIDDEN_VR_MIN = 2147483000
 #: Resource file with start values that override the table (written by build_fmu).
 PARAMETERS_FILE = "fmu_parameters.json"
 
-_ATTR_NAMES: Dict[str, str] = {}
 _INF = math.inf
 _isfinite = math.isfinite
 _COMPUTED = ("output", "local", "calculatedParameter")
@@ -130,80 +131,6 @@ _VARIABILITIES = {"constant", "fixed", "tunable", "discrete", "continuous"}
 _TYPES = {"Real": (Real, float), "Integer": (Integer, int), "Boolean": (Boolean, bool), "String": (String, str)}
 _DEFAULTS = {"Real": 0.0, "Integer": 0, "Boolean": False, "String": ""}
 _PHASES = ("instantiated", "initialization", "step", "terminated", "error")
-
-
-class Var(NamedTuple):
-    """One row of a model's variable table.
-
-    Parameters
-    ----------
-    name : str
-        FMI variable name (structured naming convention).
-    causality : str
-        ``parameter``, ``calculatedParameter``, ``input``, ``output`` or ``local``.
-    variability : str
-        ``constant``, ``fixed``, ``tunable``, ``discrete`` or ``continuous``.
-    type : str
-        ``Real``, ``Integer``, ``Boolean`` or ``String``.
-    unit : str or None
-        Unit symbol (must be known to :mod:`fmu_src.fmi.model_description`).
-    description : str
-        Human-readable description (required, non-empty).
-    start : optional
-        Start value; required for inputs, parameters and ``initial`` exact/approx.
-    min, max : float, optional
-        Range; inputs are checked at set time, parameters at exitInitializationMode.
-    initial : str, optional
-        ``exact``, ``approx`` or ``calculated``; default per the FMI 2.0 table.
-    depends : tuple of str
-        Inputs an output depends on *directly* within a step (feedthrough).
-        Empty (default) means no direct feedthrough.
-    init_depends : tuple of str, optional
-        Knowns an initial unknown depends on; default: all inputs and parameters.
-    """
-
-    name: str
-    causality: str
-    variability: str
-    type: str = "Real"
-    unit: Optional[str] = None
-    description: str = ""
-    start: Any = None
-    min: Optional[float] = None
-    max: Optional[float] = None
-    initial: Optional[str] = None
-    depends: Sequence[str] = ()
-    init_depends: Optional[Sequence[str]] = None
-
-    @property
-    def attr(self) -> str:
-        """Python attribute name that holds the value (cached per name)."""
-        try:
-            return _ATTR_NAMES[self.name]
-        except KeyError:
-            attr = _ATTR_NAMES[self.name] = (
-                self.name.replace(".", "_").replace("[", "_").replace("]", "").replace(",", "_"))
-            return attr
-
-    def effective_initial(self) -> Optional[str]:
-        """``initial`` attribute as the FMI 2.0 default table defines it."""
-        if self.initial is not None:
-            return self.initial
-        if self.causality in ("parameter", "input"):
-            return None  # must not be given for inputs; parameters are exact
-        if self.causality == "calculatedParameter":
-            return "calculated"
-        if self.variability == "constant":
-            return "exact"
-        return "calculated"
-
-    def needs_start(self) -> bool:
-        """Whether FMI 2.0 requires a start value for this variable."""
-        return (
-            self.causality in ("parameter", "input")
-            or self.variability == "constant"
-            or self.effective_initial() in ("exact", "approx")
-        )
 
 
 def check_table(table: Sequence[Var]) -> None:

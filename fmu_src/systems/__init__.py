@@ -1,3 +1,3 @@
-"""The closed loop as a system other tools load in one go: its wiring (``loop``), the SSP package (``ssp``), the
-Open Simulation Platform system structure (``osp``), the container FMU (``container``) and the fmi-cross-check
-artifacts (``crosscheck``)."""
+"""The closed loop as a system other tools load in one go, wired by ``fmu_src.interface.CONNECTIONS``: the SSP
+package (``ssp``), the Open Simulation Platform system structure (``osp``) and the container FMU (``container``),
+written together by ``write``."""

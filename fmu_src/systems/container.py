@@ -2,10 +2,10 @@
 container (the ``fmucontainer`` tool's Python API).
 
 The container embeds the three FMUs, steps them at the scenario's step (1 ms) in the sequential order controller
--> plant -> reference (``fmu_src.systems.loop.SEQUENTIAL_ORDER``), the order that reproduces the orchestrator's
+-> plant -> reference (``fmu_src.interface.SEQUENTIAL_ORDER``), the order that reproduces the orchestrator's
 Gauss-Seidel master exactly (the toolbox's default parallel mode is the Jacobi master), with the loop's
 connections inside.  It has no inputs; its outputs are the pose, the reference, the commands and the main
-diagnostics (``loop.OUTPUTS``, under their own names); every parameter of the three FMUs is exposed as
+diagnostics (``fmu_src.interface.OUTPUTS``, under their own names); every parameter of the three FMUs is exposed as
 ``<fmu in lower case>.<name>`` (e.g. ``unicycleplant.x0``) with the scenario's value as its start value.  The
 other outputs of the embedded FMUs are dropped explicitly.
 
@@ -28,7 +28,7 @@ import logging
 import re
 from pathlib import Path
 
-from .loop import CONNECTIONS, ELEMENTS, OUTPUTS, SEQUENTIAL_ORDER
+from fmu_src.interface import CONNECTIONS, ELEMENTS, OUTPUTS, SEQUENTIAL_ORDER
 from .variables import SystemFileError, descriptions
 
 NAME = "UnicycleLoop"

@@ -1,7 +1,7 @@
 """``OspSystemStructure.xml``: the closed loop for the Open Simulation Platform (libcosim, cosim-cli).
 
 One ``Simulator`` per element, its ``source`` the FMU beside the file, its ``InitialValues`` the scenario's
-parameter values; the connections of ``fmu_src.systems.loop.CONNECTIONS`` as ``VariableConnection``s (source
+parameter values; the connections of ``fmu_src.interface.CONNECTIONS`` as ``VariableConnection``s (source
 first); base step 1 ms (the scenario's step), the fixed-step algorithm (all FMUs step in parallel and exchange
 values after each step: the orchestrator's Jacobi master), start 0 and end at the scenario's stop time.
 
@@ -20,7 +20,7 @@ from pathlib import Path
 
 from lxml import etree
 
-from .loop import CONNECTIONS, ELEMENTS
+from fmu_src.interface import CONNECTIONS, ELEMENTS
 from .variables import SystemFileError, descriptions, parameters, variables, xml_value
 
 FILE = "OspSystemStructure.xml"

@@ -2,7 +2,7 @@
 
 Layout: ``SystemStructure.ssd`` at the root, the three FMUs under ``resources/``.  The SSD holds one system,
 ``UnicycleLoop``, whose three components (``reference``, ``controller``, ``plant``) list their inputs, outputs and
-parameters as connectors; the connections of ``fmu_src.systems.loop.CONNECTIONS``; per component an inline
+parameters as connectors; the connections of ``fmu_src.interface.CONNECTIONS``; per component an inline
 parameter set (SSV) with the scenario's parameter values; and the default experiment (start and stop time of the
 scenario; its step in the ``com.opensimulationplatform`` annotation libcosim reads, ``osp:Algorithm`` /
 ``osp:FixedStepAlgorithm baseStepSize``, as SSP 1.0 has no step attribute).  SSP fixes no master algorithm:
@@ -19,7 +19,7 @@ from pathlib import Path
 
 from lxml import etree
 
-from .loop import CONNECTIONS, ELEMENTS
+from fmu_src.interface import CONNECTIONS, ELEMENTS
 from .variables import SystemFileError, descriptions, parameters, variables, xml_value
 
 NAME = "UnicycleLoop"

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .loop import ELEMENTS
+from fmu_src.interface import ELEMENTS
 
 
 class SystemFileError(RuntimeError):
