@@ -88,16 +88,19 @@ def _grid(horizon: float, dt: float) -> np.ndarray:
     return np.linspace(0.0, horizon, max(1, int(math.ceil(horizon / dt - 1e-9))) + 1)
 
 
-#: Jumps of more increments than this are unwrapped with numpy, in chunks of _CHUNK increments.
-_VECTOR_FROM = 256
-_CHUNK = 1 << 16
+#: the heading may change by less than this between two unwrapping points [s] (a table may take a shorter one)
+UNWRAP_STEP = 0.02
+#: Jumps of more increments than this are unwrapped with numpy, in chunks of CHUNK increments (the native
+#: reference, fmu_src/native/reference.c, unwraps with the same three numbers).
+VECTOR_FROM = 256
+CHUNK = 1 << 16
 
 
 class _Reference:
     """Shared machinery: derived signals and the continuous heading.  Subclasses define ``_derivatives``."""
 
-    #: the heading may change by less than this between two unwrapping points [s]
-    unwrap_step = 0.02
+    #: the unwrapping step of this reference [s]
+    unwrap_step = UNWRAP_STEP
 
     def __post_init__(self):
         self._cache = [0.0, self._heading_at(0.0)]  # (t, theta_d) last unwrapped; a memo, not a field
@@ -114,15 +117,15 @@ class _Reference:
         """theta_d(t) on the branch continuous from t = 0, computed from a cached point in short increments.
 
         The value is the raw heading at t plus the multiple of 2 pi nearest the heading at the previous increment,
-        so only that multiple depends on the way there: a long jump (more than ``_VECTOR_FROM`` increments, e.g. a
+        so only that multiple depends on the way there: a long jump (more than ``VECTOR_FROM`` increments, e.g. a
         host starting at t = 1e5 s) runs its increments in numpy chunks (``np.unwrap``) and gives the same value."""
         cache = self._cache
         t_c, th_c = cache
         n = max(1, int(math.ceil(abs(t - t_c) / self.unwrap_step)))
         first = 1
-        if n > _VECTOR_FROM:
-            for start in range(1, n, _CHUNK):
-                k = np.arange(start, min(start + _CHUNK, n), dtype=float)
+        if n > VECTOR_FROM:
+            for start in range(1, n, CHUNK):
+                k = np.arange(start, min(start + CHUNK, n), dtype=float)
                 _, _, dx, dy, *_ = self._derivatives(t_c + (t - t_c) * k / n, np)
                 th_c = float(np.unwrap(np.concatenate(([th_c], np.arctan2(dy, dx))))[-1])
             first = n

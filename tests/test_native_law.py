@@ -28,11 +28,11 @@ from cases import Nudged, random_case
 
 from fmu_src.design import design as make_design
 from fmu_src.design_document import VARIANTS
-from fmu_src.fmi.controller import _DESIGN_NUMBERS
-from fmu_src.interface import DIAGNOSTIC_NAMES
+from fmu_src.interface import DESIGN_NUMBERS, DIAGNOSTIC_NAMES
 from fmu_src.native import mpc_codegen
 from fmu_src.native.compiler import CACHE_VARIABLE, CompileError, compile_shared
 from fmu_src.native.design_header import DesignHeaderError, header_text, write_design_header
+from fmu_src.native.interface_header import write_interface_header
 from fmu_src.scenario import Scenario
 from orchestrator import inprocess
 from orchestrator.results import COMMANDS, POSE, REFERENCE
@@ -65,9 +65,10 @@ def rti_designs(rti_scenario) -> dict:
 
 @pytest.fixture(scope="module")
 def lib(rti_designs, tmp_path_factory) -> ctypes.CDLL:
-    """law.c + design_constants.h + the generated MPC of the three designs, compiled once."""
+    """law.c + unicycle_interface.h + design_constants.h + the generated MPC of the three designs, compiled once."""
     folder = tmp_path_factory.mktemp("native_law")
     sources = mpc_codegen.write_mpc_sources(rti_designs, folder)
+    write_interface_header(folder)
     write_design_header(rti_designs, folder)
     daqp_include, daqp_library = mpc_codegen.daqp_paths()
     so = compile_shared([mpc_codegen.NATIVE_DIR / "law.c", *sources], folder / "law_test.so",
@@ -307,10 +308,10 @@ def test_the_c_law_carries_the_designs_numbers(lib, rti_designs):
     for i, v in enumerate(VARIANTS):
         d = rti_designs[v]
         assert lib.unicycle_variant_index(v.encode()) == i
-        for name, _, _, get in _DESIGN_NUMBERS:
-            value = get(d)
-            got = lib.unicycle_design_number(i, name.encode())
-            assert (math.isnan(got) and value is None) or got == float(value), (v, name, got, value)
+        for number in DESIGN_NUMBERS:
+            value = getattr(d, number.section)[number.key]
+            got = lib.unicycle_design_number(i, number.name.encode())
+            assert (math.isnan(got) and value is None) or got == float(value), (v, number.name, got, value)
         assert lib.unicycle_design_verified(i) == int(d.verification["passed"]) == 1
         assert lib.unicycle_design_allowed_unverified(i) == 0
         assert lib.unicycle_design_failed_checks(i) == b"no record"
@@ -329,7 +330,7 @@ def test_an_unverified_design_is_carried_with_its_failing_checks(rti_designs):
     text = header_text(designs)
     block = text[text.index("/* corrected */"):]
     assert ".verified = 0" in block and ".allowed_unverified = 1" in block
-    assert '.failed_checks = "decay_vertex_1, odd \\"name\\"\\\\"' in block
+    assert '.failed_checks = "decay_vertex_1, odd \\042name\\042\\134"' in block  # '"' and '\\' as octal
 
 
 def test_the_scenario_name_cannot_end_the_header_comment(rti_designs):

@@ -61,10 +61,12 @@ import sysconfig
 import tempfile
 from pathlib import Path
 
+from fmu_src.c_literals import c_string
+
 from .slave import CONTROL_RELEASE, CONTROL_VR, HIDDEN_VR_MIN, STATUS_CELL_VR, STATUS_VR
 from .state import HEADER_BYTES, MAX_STATE_BYTES
 
-__all__ = ["SHIM_SOURCE_FILE", "source_bytes", "compile_shim", "c_string"]
+__all__ = ["SHIM_SOURCE_FILE", "source_bytes", "compile_shim"]
 
 #: The shim's C source (package data).
 SHIM_SOURCE_FILE = Path(__file__).with_name("shim.c")
@@ -73,18 +75,6 @@ SHIM_SOURCE_FILE = Path(__file__).with_name("shim.c")
 def source_bytes() -> bytes:
     """The shim's C source, as compiled into every FMU (part of the GUID)."""
     return SHIM_SOURCE_FILE.read_bytes()
-
-
-def c_string(text: str) -> str:
-    """Return ``text`` as a C string literal (UTF-8, octal escapes)."""
-    out = []
-    for byte in text.encode("utf-8"):
-        ch = chr(byte)
-        if 32 <= byte < 127 and ch not in '"\\?':
-            out.append(ch)
-        else:
-            out.append(f"\\{byte:03o}")
-    return '"' + "".join(out) + '"'
 
 
 def compile_shim(out: Path, *, inner_name: str, guid: str, libpython: str, python_home: str,

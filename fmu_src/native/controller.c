@@ -1,15 +1,15 @@
 /* The controller FMU of the native kind: the law of law.h (tau = u0 + u1 (10), errors (2), ISMC (11)-(14),
  * interval predictor (17), switching (18) between the MPC and the state feedback (19), inversion (5), clipping to
  * V x W) behind the FMI 2.0 layer of fmi2_layer.h, with the variables of the pythonfmu controller
- * (fmu_src/fmi/controller.py): the `variant` parameter, the pose and reference inputs, the commands v and omega,
- * the 24 diagnostics of fmu_src.law.DIAGNOSTIC_NAMES and the design's calculated parameters.
+ * (fmu_src.interface.CONTROLLER_MODEL): the `variant` parameter, the pose and reference inputs, the commands v and
+ * omega, the law's diagnostics and the design's calculated parameters.
  *
  * As the pythonfmu controller, it is a sampled controller: doStep(t, dt) reads the inputs set for time t and its
  * outputs become the command held over [t, t + dt) (no direct feedthrough).  The FMU state is the law's flat
  * UnicycleLawState, the MPC warm start included.
  *
  * Built by fmu_src/native/package.py with the generated model_variables.h (the variable table, VR_<name>),
- * design_constants.h (fmu_src/native/design_header.py) and the generated MPC (fmu_src/native/mpc_codegen.py).
+ * unicycle_interface.h (the variants, diagnostics and design numbers), design_constants.h (fmu_src/native/design_header.py) and the generated MPC (fmu_src/native/mpc_codegen.py).
  */
 #include <math.h>
 #include <string.h>
@@ -24,28 +24,17 @@ typedef struct {
     int ready; /* law holds what unicycle_law_init acquired */
 } Controller;
 
-/* the diagnostic outputs, in the order of the law's diagnostics array (fmu_src.law.DIAGNOSTIC_NAMES) */
-static const fmi2ValueReference DIAGNOSTIC_VR[UNICYCLE_N_DIAGNOSTICS] = {
-    VR_e1, VR_e2, VR_e3, VR_s_norm, VR_u0_1, VR_u0_2, VR_u1_1, VR_u1_2, VR_zeta, VR_mode, VR_V_z, VR_mpc_status,
-    VR_mpc_solve_time, VR_mpc_calls, VR_mpc_failures, VR_saturated_v, VR_saturated_omega, VR_z_lower_1,
-    VR_z_lower_2, VR_z_lower_3, VR_z_upper_1, VR_z_upper_2, VR_z_upper_3, VR_included,
-};
+/* the diagnostic outputs, in the order of the law's diagnostics array (unicycle_interface.h) */
+static const fmi2ValueReference DIAGNOSTIC_VR[UNICYCLE_N_DIAGNOSTICS] = UNICYCLE_DIAGNOSTIC_VRS;
 
-/* the calculated parameters: the design numbers the pythonfmu controller shows (its _DESIGN_NUMBERS) */
-static const struct {
-    const char *name;
-    fmi2ValueReference vr;
-} DESIGN_NUMBERS[] = {
-    {"gamma", VR_gamma}, {"F_max", VR_F_max}, {"A_max", VR_A_max}, {"beta", VR_beta}, {"epsilon", VR_epsilon},
-    {"application_time", VR_application_time}, {"v_max", VR_v_max}, {"omega_max", VR_omega_max},
-};
-
-static const char VARIANT_NAMES[] = "paper, paper-published, corrected"; /* fmu_src.design_document.VARIANTS */
+/* the calculated parameters: the design numbers of fmu_src.interface.DESIGN_NUMBERS, by name and reference */
+static const char *const DESIGN_NUMBER_NAMES[UNICYCLE_N_DESIGN_NUMBERS] = UNICYCLE_DESIGN_NUMBER_NAMES;
+static const fmi2ValueReference DESIGN_NUMBER_VR[UNICYCLE_N_DESIGN_NUMBERS] = UNICYCLE_DESIGN_NUMBER_VRS;
 
 static int ctrl_validate(Fmi2lContext *ctx, const Fmi2lValue *values) {
     const char *name = values[VR_variant].s;
     if (unicycle_variant_index(name) < 0) {
-        fmi2l_error(ctx, "parameter 'variant' = '%s' must be one of %s", name, VARIANT_NAMES);
+        fmi2l_error(ctx, "parameter 'variant' = '%s' must be one of %s", name, UNICYCLE_VARIANT_LIST);
         return 1;
     }
     return 0;
@@ -62,11 +51,11 @@ static int ctrl_setup(Fmi2lContext *ctx, void *self, Fmi2lValue *values, double 
     const char *name = values[VR_variant].s;
     int variant = unicycle_variant_index(name);
     char err[256] = "";
-    size_t k;
+    int k;
     (void)t0;
     ctrl_release(c);
     if (variant < 0) {
-        fmi2l_error(ctx, "parameter 'variant' = '%s' must be one of %s", name, VARIANT_NAMES);
+        fmi2l_error(ctx, "parameter 'variant' = '%s' must be one of %s", name, UNICYCLE_VARIANT_LIST);
         return 1;
     }
     if (unicycle_law_init(&c->law, variant, err, sizeof err) != 0) {
@@ -78,8 +67,8 @@ static int ctrl_setup(Fmi2lContext *ctx, void *self, Fmi2lValue *values, double 
         fmi2l_warning(ctx, "variant '%s': the design failed its a-posteriori LMI check (%s); it is used only "
                       "because the FMU was built with --allow-unverified", name,
                       unicycle_design_failed_checks(variant));
-    for (k = 0; k < sizeof DESIGN_NUMBERS / sizeof DESIGN_NUMBERS[0]; k++)
-        values[DESIGN_NUMBERS[k].vr].r = unicycle_design_number(variant, DESIGN_NUMBERS[k].name);
+    for (k = 0; k < UNICYCLE_N_DESIGN_NUMBERS; k++)
+        values[DESIGN_NUMBER_VR[k]].r = unicycle_design_number(variant, DESIGN_NUMBER_NAMES[k]);
     return 0;
 }
 

@@ -6,8 +6,9 @@ the Python law reads (``fmu_src.law``), with the decimal ``repr`` beside it as a
 ``UnicycleDesign`` (what the law of one variant needs: limits, A0, z0, h, the switching threshold of (18)/(22),
 the ISMC numbers of (13)/(14) or correction 6, the predictor (17) or correction 4, the feedback (19) or K of
 correction 5, V_z of (22) or P, whether there is an MPC, the verification verdict) and ``UNICYCLE_DESIGNS``, one per
-variant in the order of ``fmu_src.design_document.VARIANTS``, plus the controller's calculated parameters by name
-(``UNICYCLE_DESIGN_NUMBER_NAMES``, the names of ``fmu_src.fmi.controller``, NaN where Python has None).
+variant in the order of ``fmu_src.interface.VARIANTS``, each with the controller's calculated parameters in the
+order of ``fmu_src.interface.DESIGN_NUMBERS`` (NaN where Python has None).  The variant order and the numbers' names
+come from the generated ``unicycle_interface.h`` (``fmu_src.native.interface_header``), which it includes.
 """
 
 from __future__ import annotations
@@ -16,7 +17,11 @@ import math
 import re
 from pathlib import Path
 
-from fmu_src.design_document import VARIANTS, Design
+from fmu_src.c_literals import c_string
+from fmu_src.design_document import Design
+from fmu_src.interface import DESIGN_NUMBERS, VARIANTS, design_number
+
+from .interface_header import HEADER as INTERFACE_HEADER
 
 HEADER = "design_constants.h"
 #: largest number of polytope vertices of the corrected predictor (the corrected polytope has 4)
@@ -37,16 +42,6 @@ def _num(x) -> str:
     return f"{x.hex()} /* {x!r} */"
 
 
-def _c_string(text: str) -> str:
-    """``text`` as a C string literal: printable ASCII as is (quote and backslash escaped), every other byte of its
-    UTF-8 and ``?`` (no trigraphs) as an octal escape."""
-    out = []
-    for byte in text.encode("utf-8"):
-        ch = chr(byte)
-        out.append("\\" + ch if ch in '"\\' else ch if 32 <= byte < 127 and ch != "?" else f"\\{byte:03o}")
-    return '"' + "".join(out) + '"'
-
-
 def _array(values, shape: tuple[int, ...], name: str) -> str:
     """A nested C initialiser of ``shape`` from nested sequences, checked to have that shape."""
     if not shape:
@@ -58,13 +53,6 @@ def _array(values, shape: tuple[int, ...], name: str) -> str:
     return "{" + sep.join(_array(v, shape[1:], name) for v in values) + "}"
 
 
-def _design_numbers() -> tuple:
-    """(name, getter) of the controller's calculated parameters, as the pythonfmu controller shows them."""
-    from fmu_src.fmi.controller import _DESIGN_NUMBERS
-
-    return tuple((name, get) for name, _, _, get in _DESIGN_NUMBERS)
-
-
 def _fields(d: Design) -> list[tuple[str, str]]:
     """(field, C initialiser) of one variant's ``UnicycleDesign``."""
     corrected = d.variant == "corrected"
@@ -74,7 +62,7 @@ def _fields(d: Design) -> list[tuple[str, str]]:
         ("corrected", "1" if corrected else "0"),
         ("verified", "1" if ver.get("passed", False) else "0"),
         ("allowed_unverified", "1" if ver.get("allowed_unverified", False) else "0"),
-        ("failed_checks", _c_string(", ".join(row["name"] for row in ver.get("failed", [])) or "no record")),
+        ("failed_checks", c_string(", ".join(row["name"] for row in ver.get("failed", [])) or "no record")),
         ("has_mpc", "1" if corrected or not d.switching["empty"] else "0"),
         ("has_threshold", "0" if thr is None else "1"),
         ("threshold", _num(0.0 if thr is None else thr)),
@@ -108,7 +96,7 @@ def _fields(d: Design) -> list[tuple[str, str]]:
             ("Kl", _array(d.lmi["K"], (3, 2, 6), "lmi.K")),
             ("Pl", _array(d.lmi["P"], (3, 6), "lmi.P")),
         ]
-    f.append(("numbers", "{" + ", ".join(_num(get(d)) for _, get in _design_numbers()) + "}"))
+    f.append(("numbers", "{" + ", ".join(_num(design_number(d, n)) for n in DESIGN_NUMBERS) + "}"))
     return f
 
 
@@ -136,7 +124,7 @@ typedef struct {
     double K[2][3], P[3][3];
     int n_vertices;
     double A_tilde[UNICYCLE_DESIGN_MAX_VERTICES][3][3];
-    double numbers[UNICYCLE_N_DESIGN_NUMBERS];  /* UNICYCLE_DESIGN_NUMBER_NAMES */
+    double numbers[UNICYCLE_N_DESIGN_NUMBERS];  /* UNICYCLE_DESIGN_NUMBER_NAMES (unicycle_interface.h) */
 } UnicycleDesign;
 """
 
@@ -149,7 +137,6 @@ def header_text(designs: dict[str, Design]) -> str:
     wrong = [v for v in VARIANTS if designs[v].variant != v]
     if wrong:
         raise DesignHeaderError(f"designs[{wrong[0]!r}] is the design of {designs[wrong[0]].variant!r}")
-    names = [n for n, _ in _design_numbers()]
     # the scenario's name is the user's text: only letters, digits and ._- of it go into the comment
     scen = sorted({re.sub(r"[^A-Za-z0-9._-]", "_", str(designs[v].scenario.get("name", ""))) for v in VARIANTS})
     out = [
@@ -157,13 +144,10 @@ def header_text(designs: dict[str, Design]) -> str:
         f"{', '.join(scen)}. Do not edit. */",
         "#ifndef UNICYCLE_DESIGN_CONSTANTS_H", "#define UNICYCLE_DESIGN_CONSTANTS_H", "",
         "#include <math.h>", "",
-        f"#define UNICYCLE_DESIGN_N_VARIANTS {len(VARIANTS)}",
-        f"#define UNICYCLE_DESIGN_MAX_VERTICES {MAX_VERTICES}",
-        f"#define UNICYCLE_N_DESIGN_NUMBERS {len(names)}",
-        "#define UNICYCLE_VARIANT_NAMES {" + ", ".join(f'"{v}"' for v in VARIANTS) + "}",
-        "#define UNICYCLE_DESIGN_NUMBER_NAMES {" + ", ".join(f'"{n}"' for n in names) + "}", "",
+        f'#include "{INTERFACE_HEADER}"', "",
+        f"#define UNICYCLE_DESIGN_MAX_VERTICES {MAX_VERTICES}", "",
         _STRUCT,
-        "static const UnicycleDesign UNICYCLE_DESIGNS[UNICYCLE_DESIGN_N_VARIANTS] = {",
+        "static const UnicycleDesign UNICYCLE_DESIGNS[UNICYCLE_N_VARIANTS] = {",
     ]
     for v in VARIANTS:
         body = ",\n".join(f"    .{name} = {init}".replace("\n", "\n        ") for name, init in _fields(designs[v]))

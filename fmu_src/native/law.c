@@ -13,10 +13,6 @@
 #include "design_constants.h"
 #include "law.h"
 
-#if UNICYCLE_DESIGN_N_VARIANTS != UNICYCLE_N_VARIANTS
-#error "design_constants.h and law.h disagree on the number of variants"
-#endif
-
 #define PI 0x1.921fb54442d18p+1 /* math.pi */
 #define CLIP 1e150              /* the paper predictor is kept within +-CLIP (fmu_src.law.PaperLaw) */
 #define INCLUSION_TOL 1e-12     /* tolerance of the inclusion test z_lower <= e <= z_upper */
@@ -304,7 +300,7 @@ int unicycle_law_init(UnicycleLaw *law, int variant, char *err, size_t n)
     memset(law, 0, sizeof *law);
     if (variant < 0 || variant >= UNICYCLE_N_VARIANTS) {
         if (err != NULL && n > 0)
-            snprintf(err, n, "variant must be 0 to %d (paper, paper-published, corrected), got %d",
+            snprintf(err, n, "variant must be 0 to %d (" UNICYCLE_VARIANT_LIST "), got %d",
                      UNICYCLE_N_VARIANTS - 1, variant);
         return 1;
     }
@@ -410,10 +406,17 @@ int unicycle_law_step(UnicycleLaw *law, double t, const double pose[3], const do
     for (int i = 0; i < 3; i++)
         included &= st->z[i] - INCLUSION_TOL <= e[i] && e[i] <= st->z[i + 3] + INCLUSION_TOL;
     double out[UNICYCLE_N_DIAGNOSTICS] = {
-        e[0], e[1], e[2], norm2(s[0], s[1]), u0[0], u0[1], u1[0], u1[1], zeta, (double)st->mode,
-        lyapunov(d, st, e), (double)st->mpc_status, st->mpc_solve_time, (double)st->mpc_calls,
-        (double)st->mpc_failures, (double)sat_v, (double)sat_w, st->z[0], st->z[1], st->z[2], st->z[3], st->z[4],
-        st->z[5], (double)included,
+        [UNICYCLE_DIAG_E1] = e[0], [UNICYCLE_DIAG_E2] = e[1], [UNICYCLE_DIAG_E3] = e[2],
+        [UNICYCLE_DIAG_S_NORM] = norm2(s[0], s[1]), [UNICYCLE_DIAG_U0_1] = u0[0], [UNICYCLE_DIAG_U0_2] = u0[1],
+        [UNICYCLE_DIAG_U1_1] = u1[0], [UNICYCLE_DIAG_U1_2] = u1[1], [UNICYCLE_DIAG_ZETA] = zeta,
+        [UNICYCLE_DIAG_MODE] = (double)st->mode, [UNICYCLE_DIAG_V_Z] = lyapunov(d, st, e),
+        [UNICYCLE_DIAG_MPC_STATUS] = (double)st->mpc_status, [UNICYCLE_DIAG_MPC_SOLVE_TIME] = st->mpc_solve_time,
+        [UNICYCLE_DIAG_MPC_CALLS] = (double)st->mpc_calls, [UNICYCLE_DIAG_MPC_FAILURES] = (double)st->mpc_failures,
+        [UNICYCLE_DIAG_SATURATED_V] = (double)sat_v, [UNICYCLE_DIAG_SATURATED_OMEGA] = (double)sat_w,
+        [UNICYCLE_DIAG_Z_LOWER_1] = st->z[0], [UNICYCLE_DIAG_Z_LOWER_2] = st->z[1],
+        [UNICYCLE_DIAG_Z_LOWER_3] = st->z[2], [UNICYCLE_DIAG_Z_UPPER_1] = st->z[3],
+        [UNICYCLE_DIAG_Z_UPPER_2] = st->z[4], [UNICYCLE_DIAG_Z_UPPER_3] = st->z[5],
+        [UNICYCLE_DIAG_INCLUDED] = (double)included,
     };
     memcpy(diag, out, sizeof out);
 
@@ -456,7 +459,7 @@ int unicycle_law_restore(UnicycleLaw *law, const UnicycleLawState *in, char *err
         bad = "a flag out of range";
     else if (in->mode != UNICYCLE_MODE_FEEDBACK && in->mode != UNICYCLE_MODE_MPC)
         bad = "a mode out of range";
-    else if (in->mpc_status < UNICYCLE_MPC_STATUS_NONE || in->mpc_status > UNICYCLE_MPC_STATUS_INFEASIBLE_EMPTY_TERMINAL_SET)
+    else if (in->mpc_status < UNICYCLE_MPC_STATUS_MIN || in->mpc_status > UNICYCLE_MPC_STATUS_MAX)
         bad = "an MPC status out of range";
     else if (in->mpc_calls < 0 || in->mpc_failures < 0 || in->mpc_failures > in->mpc_calls)
         bad = "MPC counters that do not add up";

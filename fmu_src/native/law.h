@@ -1,8 +1,9 @@
 /* The run-time control law of fmu_src/law.py in C99: tau = u0 + u1 (10), errors (2), ISMC (11)-(14), interval
  * predictor (17), switching (18) between the MPC and the state feedback (19), inversion (5), clipping to V x W.
  *
- * Variant index: the order of fmu_src.design_document.VARIANTS, ("paper", "paper-published", "corrected") = 0, 1, 2.
- * The numbers come from design_constants.h (fmu_src/native/design_header.py), the MPC from mpc.h.
+ * Variant index, diagnostics (UNICYCLE_DIAG_*), modes and MPC status codes: the generated unicycle_interface.h
+ * (fmu_src/native/interface_header.py, from fmu_src/interface.py).  The numbers come from design_constants.h
+ * (fmu_src/native/design_header.py), the MPC from mpc.h.
  * The state is flat and of fixed size (no pointers): copying a UnicycleLawState is saving the law's state. */
 #ifndef UNICYCLE_LAW_H
 #define UNICYCLE_LAW_H
@@ -11,27 +12,7 @@
 #include <stdint.h>
 
 #include "mpc.h"
-
-#define UNICYCLE_N_VARIANTS 3
-#define UNICYCLE_N_DIAGNOSTICS 24 /* fmu_src.law.DIAGNOSTIC_NAMES order */
-
-/* indices into the diagnostics array (fmu_src.law.DIAGNOSTIC_NAMES) */
-enum {
-    UNICYCLE_DIAG_E1, UNICYCLE_DIAG_E2, UNICYCLE_DIAG_E3, UNICYCLE_DIAG_S_NORM, UNICYCLE_DIAG_U0_1,
-    UNICYCLE_DIAG_U0_2, UNICYCLE_DIAG_U1_1, UNICYCLE_DIAG_U1_2, UNICYCLE_DIAG_ZETA, UNICYCLE_DIAG_MODE,
-    UNICYCLE_DIAG_V_Z, UNICYCLE_DIAG_MPC_STATUS, UNICYCLE_DIAG_MPC_SOLVE_TIME, UNICYCLE_DIAG_MPC_CALLS,
-    UNICYCLE_DIAG_MPC_FAILURES, UNICYCLE_DIAG_SATURATED_V, UNICYCLE_DIAG_SATURATED_OMEGA, UNICYCLE_DIAG_Z_LOWER_1,
-    UNICYCLE_DIAG_Z_LOWER_2, UNICYCLE_DIAG_Z_LOWER_3, UNICYCLE_DIAG_Z_UPPER_1, UNICYCLE_DIAG_Z_UPPER_2,
-    UNICYCLE_DIAG_Z_UPPER_3, UNICYCLE_DIAG_INCLUDED
-};
-
-/* modes and MPC status codes: fmu_src.law.FEEDBACK, MPC and MPC_STATUS_CODES */
-#define UNICYCLE_MODE_FEEDBACK 0
-#define UNICYCLE_MODE_MPC 1
-#define UNICYCLE_MPC_STATUS_NONE 0
-#define UNICYCLE_MPC_STATUS_SOLVED 1
-#define UNICYCLE_MPC_STATUS_FAILED 2
-#define UNICYCLE_MPC_STATUS_INFEASIBLE_EMPTY_TERMINAL_SET 3
+#include "unicycle_interface.h"
 
 /* everything the law remembers between steps (fmu_src.law.ControlLaw.internal_state) */
 typedef struct {

@@ -2,16 +2,18 @@
  * y' = (1 + d2) sin(theta) v, integrated exactly as plant_model.UnicyclePlant (explicit Euler or classical RK4 with
  * internal sub-steps, (v, omega) held over a step), with the perturbation profiles of plant_model.perturbations:
  * constant, sinusoid a + b sin(w t + phi), and piecewise-constant random (the SplitMix64 draw of
- * plant_model.perturbations._uniform).  Variables: fmu_src/fmi/plant.py, generated into model_variables.h. */
+ * plant_model.perturbations._uniform).  Variables: fmu_src.interface.PLANT_MODEL, generated into model_variables.h;
+ * the perturbation kinds: unicycle_interface.h (fmu_src/native/interface_header.py). */
 #include <math.h>
 #include <stdint.h>
 #include <string.h>
 
 #include "fmi2_layer.h"
 #include "model_variables.h"
+#include "unicycle_interface.h"
 
-enum { CONSTANT, SINUSOID, PIECEWISE_RANDOM };
-static const char *const KINDS[] = {"constant", "sinusoid", "piecewise_random"};
+/* UNICYCLE_PERTURBATION_<KIND>: the index of a kind in the names of unicycle_interface.h */
+static const char *const KINDS[UNICYCLE_N_PERTURBATION_KINDS] = UNICYCLE_PERTURBATION_KIND_NAMES;
 
 typedef struct {
     int kind;
@@ -44,8 +46,8 @@ static double uniform(uint64_t seed, uint64_t k) {
 static double profile_at(const Profile *p, double t) {
     double q;
     switch (p->kind) {
-    case CONSTANT: return p->value;
-    case SINUSOID: return p->offset + p->amplitude * sin(p->frequency * t + p->phase);
+    case UNICYCLE_PERTURBATION_CONSTANT: return p->value;
+    case UNICYCLE_PERTURBATION_SINUSOID: return p->offset + p->amplitude * sin(p->frequency * t + p->phase);
     default:
         q = floor(t / p->hold);
         if (!isfinite(q)) return NAN; /* t / hold beyond the floats: no interval index (the step is refused) */
@@ -58,8 +60,8 @@ static double profile_at(const Profile *p, double t) {
 /* the interval a profile spans (plant_model.perturbations bounds()) */
 static void profile_bounds(const Profile *p, double *lo, double *hi) {
     switch (p->kind) {
-    case CONSTANT: *lo = *hi = p->value; return;
-    case SINUSOID:
+    case UNICYCLE_PERTURBATION_CONSTANT: *lo = *hi = p->value; return;
+    case UNICYCLE_PERTURBATION_SINUSOID:
         if (p->frequency == 0.0) {
             *lo = *hi = p->offset + p->amplitude * sin(p->phase);
         } else {
@@ -73,7 +75,7 @@ static void profile_bounds(const Profile *p, double *lo, double *hi) {
 
 static int kind_index(const char *name) {
     int k;
-    for (k = 0; k < 3; k++)
+    for (k = 0; k < UNICYCLE_N_PERTURBATION_KINDS; k++)
         if (strcmp(name, KINDS[k]) == 0) return k;
     return -1;
 }
@@ -104,15 +106,15 @@ static int check_profile(Fmi2lContext *ctx, const Fmi2lValue *v, int i, double d
     Profile p = read_profile(v, i);
     double lo, hi;
     if (p.kind < 0) {
-        fmi2l_error(ctx, "parameter 'd%d_kind' = '%s' must be one of constant, sinusoid, piecewise_random", i + 1,
+        fmi2l_error(ctx, "parameter 'd%d_kind' = '%s' must be one of " UNICYCLE_PERTURBATION_KIND_LIST, i + 1,
                     v[PROFILE[i][0]].s);
         return 1;
     }
-    if (p.kind == PIECEWISE_RANDOM && !(p.hold > 0.0)) {
+    if (p.kind == UNICYCLE_PERTURBATION_PIECEWISE_RANDOM && !(p.hold > 0.0)) {
         fmi2l_error(ctx, "d%d.hold must be > 0, got %.17g (parameter 'd%d_hold')", i + 1, p.hold, i + 1);
         return 1;
     }
-    if (p.kind == PIECEWISE_RANDOM && p.low > p.high) {
+    if (p.kind == UNICYCLE_PERTURBATION_PIECEWISE_RANDOM && p.low > p.high) {
         fmi2l_error(ctx, "d%d: low (%.17g) must not exceed high (%.17g) (parameters 'd%d_low', 'd%d_high')", i + 1,
                     p.low, p.high, i + 1, i + 1);
         return 1;
