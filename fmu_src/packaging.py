@@ -13,9 +13,9 @@ each system file written (``fmu_src.systems``).  A ``Stop`` request is honoured 
 the FMUs (``Interrupted``; the staging folder is removed).
 
 ``Packaging.is_current`` is true only when the stamp matches the current sources, scenario, variant, kind and
-``allow_unverified``, every FMU file is the one built (not missing, corrupt or swapped) and every system file
-present is the one built (a missing one is no cause: ``run`` needs only the FMUs); ``ensure_built`` rebuilds
-otherwise.
+``allow_unverified``, every FMU file is the one built (not missing, corrupt or swapped) and every system file the
+stamp records is, where present, the one built (a missing one is no cause: ``run`` needs only the FMUs; the native
+kind writes none); ``ensure_built`` rebuilds otherwise.
 """
 
 from __future__ import annotations
@@ -144,8 +144,8 @@ class Packaging:
     def is_current(self, scenario: Scenario, variant: str, out_dir: str | Path,
                    allow_unverified: bool = False) -> bool:
         """True when ``out_dir`` holds FMUs of this kind built from the current sources for this scenario and
-        variant, with the same ``allow_unverified``, and they (and the system files present) are the files the
-        build wrote (their SHA-256 in the stamp)."""
+        variant, with the same ``allow_unverified``, and they (and the system files the stamp records, where
+        present) are the files the build wrote (their SHA-256 in the stamp)."""
         out = Path(out_dir)
         try:
             recorded = json.loads((out / STAMP).read_text())
@@ -153,7 +153,7 @@ class Packaging:
         except (OSError, ValueError):  # no stamp, a folder that cannot be read, a stamp that is not JSON
             return False
         vouched = recorded.get("system_files") if isinstance(recorded, dict) else None
-        if not isinstance(vouched, dict) or any(vouched.get(name) != d for name, d in systems.items()):
+        if not isinstance(vouched, dict) or any(name in vouched and vouched[name] != d for name, d in systems.items()):
             return False  # a system file that is not the one built (``run`` needs none: a missing one is no cause)
         return (len(digests) == len(MODELS) and recorded
                 == json.loads(json.dumps(self.stamp(scenario, variant, allow_unverified, digests, vouched))))

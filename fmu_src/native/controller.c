@@ -9,7 +9,8 @@
  * UnicycleLawState, the MPC warm start included.
  *
  * Built by fmu_src/native/package.py with the generated model_variables.h (the variable table, VR_<name>),
- * unicycle_interface.h (the variants, diagnostics and design numbers), design_constants.h (fmu_src/native/design_header.py) and the generated MPC (fmu_src/native/mpc_codegen.py).
+ * unicycle_interface.h (the variants, diagnostics and design numbers: fmu_src/native/interface_header.py),
+ * design_constants.h (fmu_src/native/design_header.py) and the generated MPC (fmu_src/native/mpc_codegen.py).
  */
 #include <math.h>
 #include <string.h>
