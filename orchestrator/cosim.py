@@ -9,7 +9,9 @@ in-process loop.
 parallel hosts such as libcosim do; the plant therefore applies each command one step (h) late.
 
 The controller is evaluated at every point t_0..t_N (like the in-process loop), the plant and the reference are
-stepped N times.  Values go through preallocated ctypes arrays: nothing is looked up or parsed per step.
+stepped N times.  Both masters take the loop from ``fmu_src.interface``: the elements and their FMUs, the
+connections, the sequential order, the sampled controller and what is recorded (``RECORDED``, the result
+columns).  Values go through preallocated ctypes arrays: nothing is looked up or parsed per step.
 
 FMU kinds
 ---------
@@ -194,9 +196,12 @@ def _run_loop(slaves: dict[str, Slave], gauss_seidel: bool, n: int, step: float,
     into the plant), Jacobi the outputs of the previous point.  The sampled elements (``SAMPLED``, the controller)
     are stepped at t_N too, the others N times; a row holds the values at t_k: a sampled element's after its step
     at t_k, the others' before theirs."""
-    outs = {e: s.port(RECORDED[e], "out") for e, s in slaves.items()}
-    feeds = {e: [(c.source, RECORDED[c.source].index(c.source_var)) for c in inputs_of(e)] for e in slaves}
-    ins = {e: slaves[e].port([c.target_var for c in inputs_of(e)], "in") for e in slaves if feeds[e]}
+    ins, outs, feeds = {}, {}, {}
+    for element, slave in slaves.items():  # inputs first: a wrong FMU in a slot is named by what it cannot take
+        feeds[element] = [(c.source, RECORDED[c.source].index(c.source_var)) for c in inputs_of(element)]
+        if feeds[element]:
+            ins[element] = slave.port([c.target_var for c in inputs_of(element)], "in")
+        outs[element] = slave.port(RECORDED[element], "out")
     for p in (*outs.values(), *ins.values()):
         p.bind()
     plan = [(e, slaves[e], ins.get(e), feeds[e], outs[e], e in SAMPLED) for e in SEQUENTIAL_ORDER]
