@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from fmu_src import design
+from fmu_src import design, packaging
 from fmu_src.fmi import package
 from fmu_src.outputs import (HOST, MARKER, TOOL, Interrupted, OutputError, Staged, Stop, owns_file, owns_folder,
                              remove_stale, scratch)
@@ -60,7 +60,7 @@ def nothing_runs(monkeypatch):
 
     monkeypatch.setattr(api, "make_design", forbidden)
     monkeypatch.setattr(design, "design", forbidden)  # the CLI's design command imports it when it runs
-    monkeypatch.setattr(package, "design", forbidden)
+    monkeypatch.setattr(packaging, "design", forbidden)  # both FMU kinds design through the packaging base
     monkeypatch.setattr(package, "build_fmu", forbidden)
 
 
