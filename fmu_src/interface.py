@@ -112,10 +112,6 @@ class Model:
     description: str
     variables: tuple[Var, ...]
 
-    def names(self, causality: str) -> tuple[str, ...]:
-        """The names of the variables of one causality, in table order."""
-        return tuple(v.name for v in self.variables if v.causality == causality)
-
 
 # ------------------------------------------------------------------------------------------------ the signals
 

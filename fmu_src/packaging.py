@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Callable
 
 from fmu_src.design import VARIANTS, DesignError, design
-from fmu_src.interface import MODELS
+from fmu_src.interface import CONTROLLER_MODEL, MODELS, PLANT_MODEL, REFERENCE_MODEL
 from fmu_src.outputs import Staged, Stop
 from fmu_src.scenario import Scenario
 from fmu_src.systems.write import FILES as SYSTEM_FILES
@@ -75,7 +75,7 @@ def start_values(scenario: Scenario, variant: str) -> dict[str, dict]:
     ref = dict(scenario.reference_spec)
     if ref["kind"] == "table":  # the waypoints are a resource of the python kind, not parameters
         ref = {"kind": "table"}
-    return {"UnicycleReference": ref, "UnicycleController": {"variant": variant}, "UnicyclePlant": plant}
+    return {REFERENCE_MODEL.name: ref, CONTROLLER_MODEL.name: {"variant": variant}, PLANT_MODEL.name: plant}
 
 
 def check_variant(variant: str) -> None:

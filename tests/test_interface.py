@@ -23,6 +23,10 @@ def _variables(element: str) -> dict:
     return {v.name: v for v in MODELS[ELEMENTS[element]].variables}
 
 
+def _names(model, causality: str) -> tuple:
+    return tuple(v.name for v in model.variables if v.causality == causality)
+
+
 def test_every_connection_joins_an_output_to_an_input_of_one_type_and_unit():
     for c in CONNECTIONS:
         out, into = _variables(c.source)[c.source_var], _variables(c.target)[c.target_var]
@@ -33,7 +37,7 @@ def test_every_connection_joins_an_output_to_an_input_of_one_type_and_unit():
 def test_every_input_is_driven_by_exactly_one_connection():
     for element, model in ELEMENTS.items():
         driven = [c.target_var for c in inputs_of(element)]
-        assert sorted(driven) == sorted(MODELS[model].names("input")), element
+        assert sorted(driven) == sorted(_names(MODELS[model], "input")), element
     assert [c.target for c in CONNECTIONS if c.target not in ELEMENTS] == []
 
 
@@ -64,8 +68,8 @@ def test_the_result_columns_are_the_recorded_outputs_with_their_fmi_types():
 
 
 def test_the_controller_outputs_the_commands_then_the_diagnostics_and_shows_the_design_numbers():
-    assert CONTROLLER_MODEL.names("output") == (*COMMANDS, *(d.name for d in DIAGNOSTICS))
-    assert CONTROLLER_MODEL.names("calculatedParameter") == tuple(n.name for n in DESIGN_NUMBERS)
+    assert _names(CONTROLLER_MODEL, "output") == (*COMMANDS, *(d.name for d in DIAGNOSTICS))
+    assert _names(CONTROLLER_MODEL, "calculatedParameter") == tuple(n.name for n in DESIGN_NUMBERS)
     for d in DIAGNOSTICS:
         v = _variables("controller")[d.name]
         assert (v.type, v.unit, v.description) == (d.type, d.unit, d.description)

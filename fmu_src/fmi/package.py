@@ -15,7 +15,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from fmu_src.interface import VARIANTS
+from fmu_src.interface import CONTROLLER_MODEL, PLANT_MODEL, REFERENCE_MODEL, VARIANTS
 from fmu_src.outputs import Stop
 from fmu_src.packaging import STAMP, Packaging, fmu_digests, fmu_paths, start_values
 from fmu_src.scenario import Scenario
@@ -31,9 +31,9 @@ __all__ = ["MODELS", "PYTHON", "STAMP", "build_all", "ensure_built", "fmu_digest
 HERE = Path(__file__).resolve().parent
 #: FMU name -> wrapper script
 MODELS = {
-    "UnicycleReference": HERE / "reference.py",
-    "UnicycleController": HERE / "controller.py",
-    "UnicyclePlant": HERE / "plant.py",
+    REFERENCE_MODEL.name: HERE / "reference.py",
+    CONTROLLER_MODEL.name: HERE / "controller.py",
+    PLANT_MODEL.name: HERE / "plant.py",
 }
 KIND = "python"
 
@@ -65,9 +65,9 @@ def write_models(scenario: Scenario, variant: str, designs: dict, folder: Path, 
     for name, script in MODELS.items():
         stop.check("while building the FMUs")
         resources = {"scenario.json": scenario_json}
-        if name == "UnicycleController":
+        if name == CONTROLLER_MODEL.name:
             resources.update(design_files)
-        if name == "UnicycleReference":
+        if name == REFERENCE_MODEL.name:
             resources.update(reference_resources(scenario))
         build_fmu(script, folder, resources=resources, start_values=starts[name])
     stop.check("while building the FMUs")

@@ -17,7 +17,7 @@ import math
 import re
 from pathlib import Path
 
-from fmu_src.c_literals import c_string
+from fmu_src.c_literals import c_real, c_string
 from fmu_src.design_document import Design
 from fmu_src.interface import DESIGN_NUMBERS, VARIANTS, design_number
 
@@ -39,7 +39,7 @@ def _num(x) -> str:
         return "NAN"
     if math.isinf(x):
         return "INFINITY" if x > 0 else "-INFINITY"
-    return f"{x.hex()} /* {x!r} */"
+    return f"{c_real(x)} /* {x!r} */"
 
 
 def _array(values, shape: tuple[int, ...], name: str) -> str:

@@ -32,7 +32,8 @@ from fmu_src.c_literals import c_real, c_string
 from fmu_src.fmi import model_description
 from fmu_src.fmi.build import write_fmu_archive
 from fmu_src.fmi.slave import BaseSlave
-from fmu_src.interface import MAX_SUBSTEPS, MODELS as INTERFACE, REFERENCE_MAX_TIME, Var
+from fmu_src.interface import (CONTROLLER_MODEL, MAX_SUBSTEPS, MODELS as INTERFACE, PLANT_MODEL, REFERENCE_MAX_TIME,
+                               REFERENCE_MODEL, Var)
 from fmu_src.outputs import Stop
 from fmu_src.packaging import Packaging, start_values
 from fmu_src.scenario import Scenario, ScenarioError
@@ -45,7 +46,7 @@ from .interface_header import write_interface_header
 NATIVE_DIR = Path(__file__).resolve().parent
 KIND = "native"
 #: FMU name -> the model's C file in this folder
-MODELS = {"UnicycleReference": "reference.c", "UnicycleController": "controller.c", "UnicyclePlant": "plant.c"}
+MODELS = {REFERENCE_MODEL.name: "reference.c", CONTROLLER_MODEL.name: "controller.c", PLANT_MODEL.name: "plant.c"}
 GUID_NAMESPACE = uuid.UUID("0c6f6a52-2d1e-5e39-8f0b-7a4e1d3c9b25")
 GENERATION_TOOL = "fmu_src.native (C99 + FMI 2.0 co-simulation layer)"
 #: reference kinds the native reference computes (fmu_src/native/reference.c)
@@ -64,9 +65,9 @@ _C_ENUMS = {
 
 def _model_constants(name: str) -> dict[str, str]:
     """The numbers of a model's Python definition that its C file needs, as exact C literals."""
-    if name == "UnicyclePlant":
+    if name == PLANT_MODEL.name:
         return {"UNICYCLE_PLANT_MAX_SUBSTEPS": str(int(MAX_SUBSTEPS))}
-    if name == "UnicycleReference":
+    if name == REFERENCE_MODEL.name:
         return {"UNICYCLE_REFERENCE_MAX_TIME": c_real(REFERENCE_MAX_TIME),
                 "UNICYCLE_REFERENCE_UNWRAP_STEP": c_real(reference.UNWRAP_STEP),
                 "UNICYCLE_REFERENCE_VECTOR_FROM": str(int(reference.VECTOR_FROM)),
@@ -178,7 +179,7 @@ def build_model(name: str, starts: dict, designs: dict, work: Path, out_dir: Pat
     sources = [NATIVE_DIR / "fmi2_layer.c", NATIVE_DIR / MODELS[name]]
     quick = []  # the casadi-generated MPC, compiled at -O1 (see compiler.compile_shared)
     include_dirs, link = (folder, NATIVE_DIR, fmi_headers()), ()
-    if name == "UnicycleController":
+    if name == CONTROLLER_MODEL.name:
         mpc_sources = _controller_sources(designs, folder)
         sources += mpc_sources
         quick = mpc_sources[1:2]
