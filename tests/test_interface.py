@@ -12,7 +12,7 @@ from fmu_src.fmi.plant import UnicyclePlant
 from fmu_src.fmi.reference import UnicycleReference
 from fmu_src.interface import (COMMANDS, CONNECTIONS, CONTROLLER_MODEL, DESIGN_NUMBERS, DIAGNOSTICS, ELEMENTS,
                                FEEDBACK, MODELS, MPC, MPC_STATUS_CODES, OUTPUTS, PERTURBATION_KINDS, POSE, RECORDED,
-                               REFERENCE, SAMPLED, SEQUENTIAL_ORDER, VARIANTS, inputs_of)
+                               REFERENCE, REFERENCE_PARAMETERS, SAMPLED, SEQUENTIAL_ORDER, VARIANTS, inputs_of)
 from fmu_src.native.compiler import compile_shared
 from fmu_src.native.interface_header import write_interface_header
 from fmu_src.native.package import NATIVE_DIR, fmi_headers, variables_header
@@ -91,6 +91,7 @@ def test_the_generated_c_header_numbers_what_the_table_names(tmp_path):
     diag = ", ".join(f"UNICYCLE_DIAG_{d.name.upper()}" for d in DIAGNOSTICS)
     status = ", ".join(f"UNICYCLE_MPC_STATUS_{name.upper()}" for name in MPC_STATUS_CODES)
     kinds = ", ".join(f"UNICYCLE_PERTURBATION_{k.upper()}" for k in PERTURBATION_KINDS)
+    references = ", ".join(f"UNICYCLE_REFERENCE_KIND_{k.upper()}" for k in REFERENCE_PARAMETERS)
     (tmp_path / "probe.c").write_text(f"""\
 #include "fmi2_layer.h"
 #include "model_variables.h"
@@ -108,6 +109,7 @@ const int status_range[] = {{UNICYCLE_MPC_STATUS_MIN, UNICYCLE_MPC_STATUS_MAX}};
 const int modes[] = {{UNICYCLE_MODE_FEEDBACK, UNICYCLE_MODE_MPC}};
 const int kind_index[] = {{{kinds}}};
 const char *const kind_names[] = UNICYCLE_PERTURBATION_KIND_NAMES;
+const char *const reference_kinds[] = {{{references}}};
 const Fmi2lVariable *variables = FMI2L_VARIABLES;
 """)
     lib = ctypes.CDLL(str(compile_shared([tmp_path / "probe.c"], tmp_path / "probe.so",
@@ -135,3 +137,4 @@ const Fmi2lVariable *variables = FMI2L_VARIABLES;
     assert ints("modes", 2) == [FEEDBACK, MPC]
     assert ints("kind_index", len(PERTURBATION_KINDS)) == list(range(len(PERTURBATION_KINDS)))
     assert strings("kind_names", len(PERTURBATION_KINDS)) == list(PERTURBATION_KINDS)
+    assert strings("reference_kinds", len(REFERENCE_PARAMETERS)) == list(REFERENCE_PARAMETERS)

@@ -5,8 +5,8 @@ It defines the variant order (``UNICYCLE_N_VARIANTS``, ``UNICYCLE_VARIANT_NAMES`
 law's diagnostics (``UNICYCLE_N_DIAGNOSTICS``, one index ``UNICYCLE_DIAG_<NAME>`` each, and
 ``UNICYCLE_DIAGNOSTIC_VRS``, their value references in the same order, which expands where ``model_variables.h``
 is included), the switching modes of eq. (18) and the MPC status codes, the controller's design numbers by name
-(``UNICYCLE_DESIGN_NUMBER_NAMES``, ``UNICYCLE_DESIGN_NUMBER_VRS``) and the plant's perturbation kinds, so that no
-C file spells a name, a code or an order by hand.
+(``UNICYCLE_DESIGN_NUMBER_NAMES``, ``UNICYCLE_DESIGN_NUMBER_VRS``), the plant's perturbation kinds and the
+reference's kinds, so that no C file spells a name, a code or an order by hand.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from pathlib import Path
 
 from fmu_src.c_literals import c_string
 from fmu_src.interface import (DESIGN_NUMBERS, DIAGNOSTIC_NAMES, FEEDBACK, MPC, MPC_STATUS_CODES,
-                               PERTURBATION_KINDS, VARIANTS)
+                               PERTURBATION_KINDS, REFERENCE_PARAMETERS, VARIANTS)
 
 HEADER = "unicycle_interface.h"
 
@@ -58,6 +58,8 @@ def header_text() -> str:
         _enum("UNICYCLE_PERTURBATION_", PERTURBATION_KINDS),
         f"#define UNICYCLE_PERTURBATION_KIND_NAMES {_names(PERTURBATION_KINDS)}",
         f"#define UNICYCLE_PERTURBATION_KIND_LIST {c_string(', '.join(PERTURBATION_KINDS))}", "",
+        "/* the reference's kinds (fmu_src.interface.REFERENCE_PARAMETERS) */",
+        *(f"#define UNICYCLE_REFERENCE_KIND_{kind.upper()} {c_string(kind)}" for kind in REFERENCE_PARAMETERS), "",
         "#endif", ""])
 
 

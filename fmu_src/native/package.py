@@ -64,14 +64,16 @@ _C_ENUMS = {
 
 
 def _model_constants(name: str) -> dict[str, str]:
-    """The numbers of a model's Python definition that its C file needs, as exact C literals."""
+    """The numbers (and the native reference's kinds) of a model's Python definition that its C file needs, as
+    exact C literals."""
     if name == PLANT_MODEL.name:
         return {"UNICYCLE_PLANT_MAX_SUBSTEPS": str(int(MAX_SUBSTEPS))}
     if name == REFERENCE_MODEL.name:
         return {"UNICYCLE_REFERENCE_MAX_TIME": c_real(REFERENCE_MAX_TIME),
                 "UNICYCLE_REFERENCE_UNWRAP_STEP": c_real(reference.UNWRAP_STEP),
                 "UNICYCLE_REFERENCE_VECTOR_FROM": str(int(reference.VECTOR_FROM)),
-                "UNICYCLE_REFERENCE_CHUNK": str(int(reference.CHUNK))}
+                "UNICYCLE_REFERENCE_CHUNK": str(int(reference.CHUNK)),
+                "UNICYCLE_REFERENCE_NATIVE_KIND_LIST": c_string(", ".join(REFERENCE_KINDS))}
     return {}
 
 

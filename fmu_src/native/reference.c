@@ -6,12 +6,13 @@
  * heading the multiple of 2 pi nearest the previous heading; a jump of more than UNICYCLE_REFERENCE_VECTOR_FROM
  * increments runs them in chunks the way numpy.unwrap does (fmu_src.reference._Reference._unwrapped_heading).  The
  * cached point is the model's state.  The "table" kind of the Python reference is not available here.
- * Variables: fmu_src/fmi/reference.py, generated into model_variables.h. */
+ * Variables: fmu_src.interface.REFERENCE_MODEL, generated into model_variables.h; its kinds: unicycle_interface.h. */
 #include <math.h>
 #include <string.h>
 
 #include "fmi2_layer.h"
 #include "model_variables.h"
+#include "unicycle_interface.h"
 
 #define PI 3.141592653589793
 #define TWO_PI (2.0 * PI)
@@ -110,7 +111,7 @@ static void publish(Reference *r, Fmi2lValue *v, double t) {
 /* the rules of fmu_src.reference.reference_from_dict */
 static int reference_validate(Fmi2lContext *ctx, const Fmi2lValue *v) {
     const char *kind = v[VR_kind].s;
-    if (strcmp(kind, "figure_eight") == 0) {
+    if (strcmp(kind, UNICYCLE_REFERENCE_KIND_FIGURE_EIGHT) == 0) {
         if ((v[VR_ax].r == 0.0 || v[VR_wx].r == 0.0) && (v[VR_ay].r == 0.0 || v[VR_wy].r == 0.0)) {
             fmi2l_error(ctx, "reference: a figure_eight with ax*wx = ay*wy = 0 stands still (v_d = 0 for all t); "
                         "needs reference.wx != 0 and reference.ax != 0, or reference.wy != 0 and reference.ay != 0");
@@ -118,7 +119,7 @@ static int reference_validate(Fmi2lContext *ctx, const Fmi2lValue *v) {
         }
         return 0;
     }
-    if (strcmp(kind, "circle") == 0) {
+    if (strcmp(kind, UNICYCLE_REFERENCE_KIND_CIRCLE) == 0) {
         if (!(v[VR_radius].r > 0.0)) {
             fmi2l_error(ctx, "reference.radius must be > 0 so that v_d = radius |omega| > 0, got %g", v[VR_radius].r);
             return 1;
@@ -129,19 +130,19 @@ static int reference_validate(Fmi2lContext *ctx, const Fmi2lValue *v) {
         }
         return 0;
     }
-    if (strcmp(kind, "table") == 0) {
+    if (strcmp(kind, UNICYCLE_REFERENCE_KIND_TABLE) == 0) {
         fmi2l_error(ctx, "parameter 'kind' = 'table' is not supported by the native reference FMU (build the "
                     "python kind for a tabulated reference)");
         return 1;
     }
-    fmi2l_error(ctx, "parameter 'kind' = '%s' must be one of figure_eight, circle", kind);
+    fmi2l_error(ctx, "parameter 'kind' = '%s' must be one of " UNICYCLE_REFERENCE_NATIVE_KIND_LIST, kind);
     return 1;
 }
 
 static int reference_setup(Fmi2lContext *ctx, void *self, Fmi2lValue *v, double t0) {
     Reference *r = (Reference *)self;
     (void)ctx;
-    r->kind = strcmp(v[VR_kind].s, "circle") == 0 ? CIRCLE : FIGURE_EIGHT;
+    r->kind = strcmp(v[VR_kind].s, UNICYCLE_REFERENCE_KIND_CIRCLE) == 0 ? CIRCLE : FIGURE_EIGHT;
     r->ax = v[VR_ax].r;
     r->ay = v[VR_ay].r;
     r->wx = v[VR_wx].r;
