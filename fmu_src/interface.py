@@ -309,8 +309,8 @@ ELEMENTS = {"reference": REFERENCE_MODEL.name, "controller": CONTROLLER_MODEL.na
 #: plant (no delay)
 SEQUENTIAL_ORDER = ("controller", "plant", "reference")
 #: the elements whose outputs after ``doStep(t_k, h)`` are their values over [t_k, t_k + h) (the sampled
-#: controller): a master steps them at the last point t_N too; the others' outputs after that step are their values
-#: at t_k + h
+#: controller), first in ``SEQUENTIAL_ORDER``: a master steps them at the last point t_N too and records a point
+#: once they have stepped; the others' outputs after that step are their values at t_k + h
 SAMPLED = ("controller",)
 
 

@@ -191,42 +191,65 @@ def _run_loop(slaves: dict[str, Slave], gauss_seidel: bool, n: int, step: float,
     """Step the started ``slaves`` ({element: Slave}) through the points t_0..t_N (N = ``n``), appending one result
     row per point to ``rows``; return the wall time of the loop.
 
-    Every element is stepped in ``SEQUENTIAL_ORDER``, its inputs set first from the loop's connections
-    (``inputs_of``): Gauss-Seidel takes the outputs as they are at that moment (the controller's fresh command
-    into the plant), Jacobi the outputs of the previous point.  The sampled elements (``SAMPLED``, the controller)
-    are stepped at t_N too, the others N times; a row holds the values at t_k: a sampled element's after its step
-    at t_k, the others' before theirs."""
-    ins, outs, feeds = {}, {}, {}
+    At each point t_k the elements are stepped in ``SEQUENTIAL_ORDER`` (the sampled ones, ``SAMPLED``, come first
+    in it: the controller), each after its inputs are set from the loop's connections (``inputs_of``): Gauss-Seidel
+    takes the outputs as they are at that moment (the controller's fresh command into the plant), Jacobi the
+    outputs of the previous point.  The row of t_k is taken once the sampled elements have stepped (their outputs
+    over [t_k, t_k + h), the others' at t_k); the others are then stepped to t_k + h, except at t_N."""
+    at = {element: i for i, element in enumerate(RECORDED)}  # an element's outputs: latest[at[element]]
+    ins, outs = {}, {}
     for element, slave in slaves.items():  # inputs first: a wrong FMU in a slot is named by what it cannot take
-        feeds[element] = [(c.source, RECORDED[c.source].index(c.source_var)) for c in inputs_of(element)]
-        if feeds[element]:
+        if inputs_of(element):
             ins[element] = slave.port([c.target_var for c in inputs_of(element)], "in")
         outs[element] = slave.port(RECORDED[element], "out")
     for p in (*outs.values(), *ins.values()):
         p.bind()
-    plan = [(e, slaves[e], ins.get(e), feeds[e], outs[e], e in SAMPLED) for e in SEQUENTIAL_ORDER]
+    plan = {e: (at[e], slaves[e].step, ins[e].set if e in ins else None, _runs(inputs_of(e), at), outs[e].get)
+            for e in SEQUENTIAL_ORDER}
+    sampled = [plan[e] for e in SEQUENTIAL_ORDER if e in SAMPLED]
+    others = [plan[e] for e in SEQUENTIAL_ORDER if e not in SAMPLED]
     every = max(1, n // 1000)
     t0 = time.perf_counter()
-    latest = {e: p.get() for e, p in outs.items()}
+    latest = [outs[e].get() for e in RECORDED]
     for k in range(n + 1):
         t = k * step
         if stop.requested:
             stop.check(f"at t = {t:.6g} s of {stop_time:g} s")
-        last = k == n
-        before = latest
-        latest = dict(before)
-        source = latest if gauss_seidel else before
-        for element, slave, port_in, feed, port_out, sampled in plan:
-            if last and not sampled:
-                continue
-            if port_in is not None:
-                port_in.set([source[e][i] for e, i in feed])
-            slave.step(t, step)
-            latest[element] = port_out.get()
-        rows.append(row(t, {e: latest[e] if e in SAMPLED else before[e] for e in RECORDED}))
+        source = latest if gauss_seidel else latest.copy()
+        for i, step_to, set_inputs, runs, get_outputs in sampled:
+            if set_inputs is not None:
+                values = []
+                for e, a, b in runs:
+                    values += source[e][a:b]
+                set_inputs(values)
+            step_to(t, step)
+            latest[i] = get_outputs()
+        rows.append(row(t, latest))
+        if k < n:
+            for i, step_to, set_inputs, runs, get_outputs in others:
+                if set_inputs is not None:
+                    values = []
+                    for e, a, b in runs:
+                        values += source[e][a:b]
+                    set_inputs(values)
+                step_to(t, step)
+                latest[i] = get_outputs()
         if progress is not None and k % every == 0:
             progress(t, stop_time)
     return time.perf_counter() - t0
+
+
+def _runs(connections, at: dict) -> list[tuple[int, int, int]]:
+    """The values ``connections`` carry (in their order), as runs of consecutive outputs of one element:
+    (``at[source]``, start, stop) into the source's ``RECORDED`` outputs."""
+    runs = []
+    for c in connections:
+        e, j = at[c.source], RECORDED[c.source].index(c.source_var)
+        if runs and runs[-1][0] == e and runs[-1][2] == j:
+            runs[-1] = (e, runs[-1][1], j + 1)
+        else:
+            runs.append((e, j, j + 1))
+    return runs
 
 
 def simulate(scenario, variant: str, stop_time: float, step: float, master: str = "gauss-seidel",

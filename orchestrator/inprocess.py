@@ -41,7 +41,7 @@ def simulate(scenario, design, stop_time: float, step: float, progress=None, sto
         pose = plant.pose
         rv = (r.x, r.y, r.theta, r.v, r.omega)
         v, w, diag = law.step(t, pose, rv, step)
-        append(row(t, {"plant": pose, "reference": rv, "controller": (v, w, *diag.values())}))
+        append(row(t, (pose, rv, (v, w, *diag.values()))))  # plant, reference, controller: RECORDED's order
         if k < n:
             plant.step(t, step, v, w)
         if progress is not None and k % every == 0:

@@ -8,6 +8,7 @@ or Boolean is an integer column.
 from __future__ import annotations
 
 import csv
+from itertools import chain
 from pathlib import Path
 
 import numpy as np
@@ -26,9 +27,10 @@ def dtype() -> np.dtype:
     return np.dtype([(name, np.int64 if name in _INTEGER else np.float64) for name in COLUMNS])
 
 
-def row(t: float, recorded: dict) -> tuple:
-    """One row of ``COLUMNS`` at time ``t`` from {element: its values at t in ``RECORDED[element]`` order}."""
-    return (t, *(value for element in RECORDED for value in recorded[element]))
+def row(t: float, recorded) -> tuple:
+    """One row of ``COLUMNS`` at time ``t`` from the values at t of each element of ``RECORDED``, in that order
+    (each in the order of ``RECORDED[element]``)."""
+    return (t, *chain.from_iterable(recorded))
 
 
 def to_array(rows: list[tuple]) -> np.ndarray:

@@ -43,6 +43,8 @@ def test_every_input_is_driven_by_exactly_one_connection():
 
 def test_the_sequential_order_steps_each_element_once_the_sampled_controller_before_its_sources():
     assert sorted(SEQUENTIAL_ORDER) == sorted(ELEMENTS) and set(SAMPLED) <= set(ELEMENTS)
+    # the masters take a point's row once the sampled elements have stepped: they come first in the order
+    assert set(SEQUENTIAL_ORDER[:len(SAMPLED)]) == set(SAMPLED)
     # Gauss-Seidel without delay: whatever drives the sampled controller is stepped after it
     for c in CONNECTIONS:
         if c.target in SAMPLED:
