@@ -25,7 +25,7 @@ from typing import Dict, Mapping, Optional, Sequence, Tuple
 from xml.dom.minidom import parseString
 from xml.etree.ElementTree import Element, SubElement, fromstring, tostring
 
-from .slave import Var
+from fmu_src.interface import Var
 
 __all__ = ["UNITS", "render", "validate_xsd", "xsd_path"]
 

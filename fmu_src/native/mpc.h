@@ -1,6 +1,6 @@
 /* The MPC of the native controller: the real-time iteration of fmu_src.mpc (one SQP iteration per sample, the
  * convexified exact Hessian, the QP solved by DAQP) on casadi-generated functions, one NLP per
- * variant (index = position in fmu_src.design_document.VARIANTS: 0 paper, 1 paper-published, 2 corrected).
+ * variant (index = position in fmu_src.interface.VARIANTS: 0 paper, 1 paper-published, 2 corrected).
  *
  * The functions are written at build time by fmu_src.native.mpc_codegen.write_mpc_sources into the build folder
  * (mpc_generated.h and the casadi C files); this header and mpc_wrapper.c are the fixed part.

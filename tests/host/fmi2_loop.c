@@ -1,6 +1,6 @@
 /*
  * A closed-loop FMI 2.0 co-simulation master in C, used by the test-suite (tests/c_loop.py builds its command line
- * from fmu_src.systems.loop) and the benchmarks.
+ * from fmu_src.interface) and the benchmarks.
  *
  * It loads several *extracted* FMUs the way a non-Python tool does (dlopen with RTLD_NOW | RTLD_LOCAL), connects
  * outputs to inputs by value reference as told on the command line, steps them at a fixed communication step in
