@@ -4,6 +4,7 @@ own tables, the result columns, the pythonfmu models and the generated C header 
 from __future__ import annotations
 
 import ctypes
+import math
 
 import numpy as np
 
@@ -16,6 +17,7 @@ from fmu_src.interface import (COMMANDS, CONNECTIONS, CONTROLLER_MODEL, DESIGN_N
 from fmu_src.native.compiler import compile_shared
 from fmu_src.native.interface_header import write_interface_header
 from fmu_src.native.package import NATIVE_DIR, fmi_headers, variables_header
+from fmu_src.law import ControlLaw
 from orchestrator.results import COLUMNS, dtype
 
 
@@ -76,6 +78,29 @@ def test_the_controller_outputs_the_commands_then_the_diagnostics_and_shows_the_
         v = _variables("controller")[d.name]
         assert (v.type, v.unit, v.description) == (d.type, d.unit, d.description)
         assert v.variability == ("continuous" if d.type == "Real" else "discrete")
+
+
+def test_the_law_computes_each_diagnostic_under_its_name_and_type(designs, scenario):
+    """``Diagnostics.values()`` is in the table's order: each name carries the field of that name, as a float for a
+    Real diagnostic and an int for an Integer or Boolean one."""
+    for variant, design in designs.items():
+        law = ControlLaw(design)
+        r = scenario.reference().sample(0.0)
+        for k in range(3):
+            *_, d = law.step(k * scenario.step_size, scenario.pose0, (r.x, r.y, r.theta, r.v, r.omega),
+                             scenario.step_size)
+        fields = {"e1": d.e[0], "e2": d.e[1], "e3": d.e[2], "s_norm": d.s_norm, "u0_1": d.u0[0], "u0_2": d.u0[1],
+                  "u1_1": d.u1[0], "u1_2": d.u1[1], "zeta": d.zeta, "mode": d.mode, "V_z": d.V_z,
+                  "mpc_status": d.mpc_status, "mpc_solve_time": d.mpc_solve_time, "mpc_calls": d.mpc_calls,
+                  "mpc_failures": d.mpc_failures, "saturated_v": d.saturated_v,
+                  "saturated_omega": d.saturated_omega, "included": d.included,
+                  **{f"z_lower_{i + 1}": d.z[i] for i in range(3)}, **{f"z_upper_{i + 1}": d.z[i + 3] for i in range(3)}}
+        values = d.values()
+        assert len(values) == len(DIAGNOSTICS) == len(fields), variant
+        for diagnostic, value in zip(DIAGNOSTICS, values):
+            expected = fields[diagnostic.name]
+            assert value == expected or math.isnan(value) and math.isnan(expected), (variant, diagnostic.name)
+            assert type(value) is (float if diagnostic.type == "Real" else int), (variant, diagnostic.name, value)
 
 
 def test_the_pythonfmu_models_are_the_tables():
