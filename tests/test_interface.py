@@ -94,7 +94,8 @@ def test_the_law_computes_each_diagnostic_under_its_name_and_type(designs, scena
                   "mpc_status": d.mpc_status, "mpc_solve_time": d.mpc_solve_time, "mpc_calls": d.mpc_calls,
                   "mpc_failures": d.mpc_failures, "saturated_v": d.saturated_v,
                   "saturated_omega": d.saturated_omega, "included": d.included,
-                  **{f"z_lower_{i + 1}": d.z[i] for i in range(3)}, **{f"z_upper_{i + 1}": d.z[i + 3] for i in range(3)}}
+                  **{f"z_lower_{i + 1}": d.z[i] for i in range(3)},
+                  **{f"z_upper_{i + 1}": d.z[i + 3] for i in range(3)}}
         values = d.values()
         assert len(values) == len(DIAGNOSTICS) == len(fields), variant
         for diagnostic, value in zip(DIAGNOSTICS, values):
