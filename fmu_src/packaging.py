@@ -27,8 +27,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from fmu_src.design import VARIANTS, DesignError, design
-from fmu_src.interface import CONTROLLER_MODEL, MODELS, PLANT_MODEL, REFERENCE_MODEL
+from fmu_src.design import DesignError, design
+from fmu_src.interface import CONTROLLER_MODEL, MODELS, PLANT_MODEL, REFERENCE_MODEL, VARIANTS
 from fmu_src.outputs import Staged, Stop
 from fmu_src.scenario import Scenario
 from fmu_src.systems.write import FILES as SYSTEM_FILES
