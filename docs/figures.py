@@ -56,7 +56,7 @@ from machine import machine  # noqa: E402  benchmarks/machine.py
 from fmu_src.design import PUBLISHED, design  # noqa: E402
 from fmu_src.polytope import sinc_minimum  # noqa: E402
 from fmu_src.scenario import Scenario  # noqa: E402
-from fmu_src.systems.loop import OUTPUTS, REFERENCE  # noqa: E402
+from fmu_src.interface import OUTPUTS, REFERENCE  # noqa: E402
 from orchestrator.api import run  # noqa: E402
 from orchestrator.campaign import load as load_campaign  # noqa: E402
 from orchestrator.plots import plot_all  # noqa: E402

@@ -9,7 +9,9 @@ in-process loop.
 parallel hosts such as libcosim do; the plant therefore applies each command one step (h) late.
 
 The controller is evaluated at every point t_0..t_N (like the in-process loop), the plant and the reference are
-stepped N times.  Values go through preallocated ctypes arrays: nothing is looked up or parsed per step.
+stepped N times.  Both masters take the loop from ``fmu_src.interface``: the elements and their FMUs, the
+connections, the sequential order, the sampled controller and what is recorded (``RECORDED``, the result
+columns).  Values go through preallocated ctypes arrays: nothing is looked up or parsed per step.
 
 FMU kinds
 ---------
@@ -36,11 +38,11 @@ from fmpy.fmi2 import (FMU2Slave, fmi2Boolean, fmi2CallbackAllocateMemoryTYPE, f
 from fmpy import calloc, free
 from fmpy.logging import addLoggerProxy
 
-from fmu_src.law import DIAGNOSTIC_NAMES
+from fmu_src.interface import ELEMENTS, RECORDED, SAMPLED, SEQUENTIAL_ORDER, inputs_of
 from fmu_src.outputs import TOOL, Stop, scratch
 
 from . import FMU_KINDS
-from .results import COMMANDS, POSE, REFERENCE, to_array
+from .results import row, to_array
 
 
 #: the folder the FMUs of each kind (``orchestrator.FMU_KINDS``) are built into by default
@@ -184,6 +186,72 @@ class Port:
                 raise self.slave.error(f"fmi2Set{typ}", "error status")
 
 
+def _run_loop(slaves: dict[str, Slave], gauss_seidel: bool, n: int, step: float, stop_time: float, rows: list,
+              progress, stop: Stop) -> float:
+    """Step the started ``slaves`` ({element: Slave}) through the points t_0..t_N (N = ``n``), appending one result
+    row per point to ``rows``; return the wall time of the loop.
+
+    At each point t_k the elements are stepped in ``SEQUENTIAL_ORDER`` (the sampled ones, ``SAMPLED``, come first
+    in it: the controller), each after its inputs are set from the loop's connections (``inputs_of``): Gauss-Seidel
+    takes the outputs as they are at that moment (the controller's fresh command into the plant), Jacobi the
+    outputs of the previous point.  The row of t_k is taken once the sampled elements have stepped (their outputs
+    over [t_k, t_k + h), the others' at t_k); the others are then stepped to t_k + h, except at t_N."""
+    at = {element: i for i, element in enumerate(RECORDED)}  # an element's outputs: latest[at[element]]
+    ins, outs = {}, {}
+    for element, slave in slaves.items():  # inputs first: a wrong FMU in a slot is named by what it cannot take
+        if inputs_of(element):
+            ins[element] = slave.port([c.target_var for c in inputs_of(element)], "in")
+        outs[element] = slave.port(RECORDED[element], "out")
+    for p in (*outs.values(), *ins.values()):
+        p.bind()
+    plan = {e: (at[e], slaves[e].step, ins[e].set if e in ins else None, _runs(inputs_of(e), at), outs[e].get)
+            for e in SEQUENTIAL_ORDER}
+    sampled = [plan[e] for e in SEQUENTIAL_ORDER if e in SAMPLED]
+    others = [plan[e] for e in SEQUENTIAL_ORDER if e not in SAMPLED]
+    every = max(1, n // 1000)
+    t0 = time.perf_counter()
+    latest = [outs[e].get() for e in RECORDED]
+    for k in range(n + 1):
+        t = k * step
+        if stop.requested:
+            stop.check(f"at t = {t:.6g} s of {stop_time:g} s")
+        source = latest if gauss_seidel else latest.copy()
+        for i, step_to, set_inputs, runs, get_outputs in sampled:
+            if set_inputs is not None:
+                values = []
+                for e, a, b in runs:
+                    values += source[e][a:b]
+                set_inputs(values)
+            step_to(t, step)
+            latest[i] = get_outputs()
+        rows.append(row(t, latest))
+        if k < n:
+            for i, step_to, set_inputs, runs, get_outputs in others:
+                if set_inputs is not None:
+                    values = []
+                    for e, a, b in runs:
+                        values += source[e][a:b]
+                    set_inputs(values)
+                step_to(t, step)
+                latest[i] = get_outputs()
+        if progress is not None and k % every == 0:
+            progress(t, stop_time)
+    return time.perf_counter() - t0
+
+
+def _runs(connections, at: dict) -> list[tuple[int, int, int]]:
+    """The values ``connections`` carry (in their order), as runs of consecutive outputs of one element:
+    (``at[source]``, start, stop) into the source's ``RECORDED`` outputs."""
+    runs = []
+    for c in connections:
+        e, j = at[c.source], RECORDED[c.source].index(c.source_var)
+        if runs and runs[-1][0] == e and runs[-1][2] == j:
+            runs[-1] = (e, runs[-1][1], j + 1)
+        else:
+            runs.append((e, j, j + 1))
+    return runs
+
+
 def simulate(scenario, variant: str, stop_time: float, step: float, master: str = "gauss-seidel",
              fmu_dir=None, progress=None, allow_unverified: bool = False, stop: Stop | None = None,
              scratch_beside=None, kind: str = "python"):
@@ -214,63 +282,18 @@ def simulate(scenario, variant: str, stop_time: float, step: float, master: str 
     fmu_dir = Path(fmu_dir or DEFAULT_FMU_DIRS[kind])
     paths = package.ensure_built(scenario, variant, fmu_dir, allow_unverified=allow_unverified, stop=stop)
     n = int(round(stop_time / step))
-    every = max(1, n // 1000)
     rows = []
     with scratch(scratch_beside or Path(tempfile.gettempdir()) / TOOL) as workdir:
         slaves = []
         try:
-            for name, instance in (("UnicycleReference", "reference"), ("UnicycleController", "controller"),
-                                   ("UnicyclePlant", "plant")):
+            for element, model in ELEMENTS.items():
                 stop.check("while loading the FMUs")
-                slaves.append(Slave(paths[name], instance, workdir))
+                slaves.append(Slave(paths[model], element, workdir))
             for s in slaves:
                 stop.check("while loading the FMUs")
                 s.start(0.0)
-            ref, ctrl, plant = slaves
-            ref_out = ref.port(REFERENCE, "out")
-            ctrl_in = ctrl.port((*POSE, *REFERENCE), "in")
-            ctrl_out = ctrl.port((*COMMANDS, *DIAGNOSTIC_NAMES), "out")
-            plant_in = plant.port(COMMANDS, "in")
-            plant_out = plant.port(POSE, "out")
-            for p in (ref_out, ctrl_in, ctrl_out, plant_in, plant_out):
-                p.bind()
-            t0 = time.perf_counter()
-            pose, refv = plant_out.get(), ref_out.get()
-            if master == "gauss-seidel":
-                for k in range(n + 1):
-                    t = k * step
-                    if stop.requested:
-                        stop.check(f"at t = {t:.6g} s of {stop_time:g} s")
-                    ctrl_in.set(pose + refv)
-                    ctrl.step(t, step)
-                    cmd = ctrl_out.get()
-                    rows.append((t, *pose, *refv, *cmd))
-                    if k < n:
-                        plant_in.set(cmd[:2])
-                        plant.step(t, step)
-                        ref.step(t, step)
-                        pose, refv = plant_out.get(), ref_out.get()
-                    if progress is not None and k % every == 0:
-                        progress(t, stop_time)
-            else:
-                cmd = ctrl_out.get()
-                for k in range(n + 1):
-                    t = k * step
-                    if stop.requested:
-                        stop.check(f"at t = {t:.6g} s of {stop_time:g} s")
-                    ctrl_in.set(pose + refv)
-                    plant_in.set(cmd[:2])
-                    ctrl.step(t, step)
-                    if k < n:
-                        plant.step(t, step)
-                        ref.step(t, step)
-                    cmd = ctrl_out.get()
-                    rows.append((t, *pose, *refv, *cmd))
-                    if k < n:
-                        pose, refv = plant_out.get(), ref_out.get()
-                    if progress is not None and k % every == 0:
-                        progress(t, stop_time)
-            wall = time.perf_counter() - t0
+            wall = _run_loop(dict(zip(ELEMENTS, slaves)), master == "gauss-seidel", n, step, stop_time, rows,
+                             progress, stop)
         finally:
             for s in slaves:
                 try:

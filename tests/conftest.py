@@ -191,8 +191,6 @@ def frame_state(payload: bytes, *, magic=b"UCFMUST\0", version=1, length=None, d
 
 def tamper_state(blob: bytes, change) -> bytes:
     """``blob`` with its JSON payload changed in place by ``change(payload)``, framed correctly again."""
-    import json
-
     payload = json.loads(blob[STATE_HEADER:])
     change(payload)
     return frame_state(json.dumps(payload).encode())

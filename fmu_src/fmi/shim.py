@@ -63,11 +63,13 @@ import sysconfig
 import tempfile
 from pathlib import Path
 
+from fmu_src.c_literals import c_string
+
 from .guard import GUARD_DIR, GUARD_HEADER, GUARD_SOURCE
 from .slave import CONTROL_RELEASE, CONTROL_VR, HIDDEN_VR_MIN, STATUS_CELL_VR, STATUS_VR
 from .state import HEADER_BYTES, MAX_STATE_BYTES
 
-__all__ = ["SHIM_SOURCE_FILE", "source_bytes", "compile_shim", "c_string"]
+__all__ = ["SHIM_SOURCE_FILE", "source_bytes", "compile_shim"]
 
 #: The shim's C source (package data).
 SHIM_SOURCE_FILE = Path(__file__).with_name("shim.c")
@@ -76,18 +78,6 @@ SHIM_SOURCE_FILE = Path(__file__).with_name("shim.c")
 def source_bytes() -> bytes:
     """The shim's C sources (the shim and the guard), as compiled into every FMU (part of the GUID)."""
     return b"".join(p.read_bytes() for p in (SHIM_SOURCE_FILE, GUARD_HEADER, GUARD_SOURCE))
-
-
-def c_string(text: str) -> str:
-    """Return ``text`` as a C string literal (UTF-8, octal escapes)."""
-    out = []
-    for byte in text.encode("utf-8"):
-        ch = chr(byte)
-        if 32 <= byte < 127 and ch not in '"\\?':
-            out.append(ch)
-        else:
-            out.append(f"\\{byte:03o}")
-    return '"' + "".join(out) + '"'
 
 
 def compile_shim(out: Path, *, inner_name: str, guid: str, libpython: str, python_home: str,
