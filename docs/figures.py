@@ -63,7 +63,7 @@ from orchestrator.plots import plot_all  # noqa: E402
 from orchestrator.cosim import DEFAULT_FMU_DIRS  # noqa: E402
 from orchestrator.results import COLUMNS, read_csv  # noqa: E402
 from orchestrator.summary import run_label, summarise  # noqa: E402
-from orchestrator.sweep import sweep  # noqa: E402
+from orchestrator.sweep import check_out, sweep  # noqa: E402
 
 MARKER = re.compile(r"(<!-- figures:(?P<name>[a-z0-9-]+) -->\n)(?P<body>.*?)(?=<!-- /figures -->)", re.S)
 VARIANTS = ("corrected", "paper", "paper-published")
@@ -112,7 +112,8 @@ class Runs:
     tiny: bool
     pages: Path = ROOT
     #: where the campaign blocks keep their campaign folders (``rti/``, ``ipopt/``, as ``bench_campaign.py --work``):
-    #: the ``campaign`` block's run is ``rti/``, and a later call resumes or reads them back; None: temporary folders
+    #: the ``campaign`` block's run is ``rti/``, and a later call resumes an unfinished one or reads a finished one
+    #: back (with the workers and wall time of the run that made it); None: temporary folders
     work: Path | None = None
 
     def __post_init__(self):
@@ -484,13 +485,19 @@ def campaign(runs: Runs) -> list[str]:
     shipped = load_campaign("default")
     chosen = shipped.with_overrides(cases=4) if runs.tiny else shipped
     with tempfile.TemporaryDirectory(prefix="figures-campaign-") as tmp:
-        kept = runs.work is not None and not runs.tiny
-        folder = runs.work / "rti" if kept else Path(tmp) / "campaign"
-        result = sweep(chosen, folder, workers=2, resume=kept and folder.exists())
-    doc, rows = result.document, result.rows
-    params = (f"`unicycle-cosim sweep default --workers 2{' --cases 4' if runs.tiny else ''}`, {chosen.cases} "
-              f"cases of {chosen.stop_time:g} s, {doc['run']['wall_time_s'] / 60:.1f} min; rates with 95 % Wilson "
-              f"intervals")
+        keep = runs.work is not None and not runs.tiny
+        folder = runs.work / "rti" if keep else Path(tmp) / "campaign"
+        kept = check_out(folder, chosen, resume=True, root=None) if keep else None
+        if kept is not None and len(kept) == chosen.cases * len(chosen.variants):
+            # a finished campaign of --work, read back with the figures of the run that made it
+            doc, rows = json.loads((folder / "campaign.json").read_text()), kept
+        else:
+            result = sweep(chosen, folder, workers=2, resume=keep)
+            doc, rows = result.document, result.rows
+    workers = doc["run"]["workers"]
+    params = (f"`unicycle-cosim sweep default --workers {workers}{' --cases 4' if runs.tiny else ''}`, "
+              f"{chosen.cases} cases of {chosen.stop_time:g} s, {doc['run']['wall_time_s'] / 60:.1f} min; rates "
+              f"with 95 % Wilson intervals")
     return [measured("campaign", params, before, runs.tiny), "",
             *table(["figure", "measured"], _campaign_rows(doc, rows)),
             "", "The cases that are not ok (their reproducers are in the campaign folder's `reproducers/`):", "",
