@@ -29,12 +29,13 @@ from pathlib import Path
 import numpy as np
 
 from fmu_src.outputs import Staged
-from fmu_src.interface import COMMANDS, POSE, REFERENCE
+from fmu_src.interface import MODELS
 
 TOOL = "unicycle-cosim"
 STOP_TIME, STEP, OUTPUT_INTERVAL, REL_TOL = 4.0, 1e-3, 1e-2, 1e-4
-#: model -> its inputs, taken from the closed-loop run's columns
-INPUTS = {"UnicycleReference": (), "UnicycleController": (*POSE, *REFERENCE), "UnicyclePlant": COMMANDS,
+#: model -> its inputs (the interface table's, in value-reference order), taken from the closed-loop run's columns;
+#: the loop FMU has none
+INPUTS = {**{name: tuple(v.name for v in model.variables if v.causality == "input") for name, model in MODELS.items()},
           "UnicycleLoop": ()}
 #: outputs left out of the reference (measured wall time)
 MEASURED = ("mpc_solve_time",)

@@ -16,7 +16,7 @@ from fmu_src.interface import (COMMANDS, CONNECTIONS, CONTROLLER_MODEL, DESIGN_N
                                REFERENCE, REFERENCE_PARAMETERS, SAMPLED, SEQUENTIAL_ORDER, VARIANTS, inputs_of)
 from fmu_src.native.compiler import compile_shared
 from fmu_src.native.interface_header import write_interface_header
-from fmu_src.native.package import NATIVE_DIR, fmi_headers, variables_header
+from fmu_src.native.package import NATIVE_DIR, fmi_headers, layer_defines, variables_header
 from fmu_src.law import ControlLaw
 from orchestrator.results import COLUMNS, dtype
 
@@ -141,7 +141,8 @@ const char *const reference_kinds[] = {{{references}}};
 const Fmi2lVariable *variables = FMI2L_VARIABLES;
 """)
     lib = ctypes.CDLL(str(compile_shared([tmp_path / "probe.c"], tmp_path / "probe.so",
-                                         include_dirs=(tmp_path, NATIVE_DIR, fmi_headers()))))
+                                         include_dirs=(tmp_path, NATIVE_DIR, fmi_headers()),
+                                         defines=layer_defines())))
 
     def ints(name, n, kind=ctypes.c_int):
         return list((kind * n).in_dll(lib, name))

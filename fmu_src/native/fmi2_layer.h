@@ -42,7 +42,11 @@
 #include "fmi2Functions.h"
 
 /* longest String value, NUL included */
-#define FMI2L_MAX_STRING 128
+/* the size of a String variable's buffer, terminating NUL included: fmu_src.native.package.MAX_STRING, given by the
+ * build (fmu_src.native.package.layer_defines) */
+#ifndef FMI2L_MAX_STRING
+#error "FMI2L_MAX_STRING (the String buffer size, fmu_src.native.package.MAX_STRING) must be defined"
+#endif
 
 typedef enum { FMI2L_REAL, FMI2L_INTEGER, FMI2L_BOOLEAN, FMI2L_STRING } Fmi2lType;
 typedef enum {

@@ -27,8 +27,11 @@
 
 #define FMI2L_HIDDEN __attribute__((visibility("hidden")))
 
-/* largest serialised state accepted (the product's states are a few kB) */
-#define FMI2L_MAX_STATE_BYTES ((size_t)16 * 1024 * 1024)
+/* largest serialised state accepted (the product's states are a few kB): fmu_src.fmi.state.MAX_STATE_BYTES, the
+ * pythonfmu kind's limit, given by the build (fmu_src.native.package.layer_defines) */
+#ifndef FMI2L_MAX_STATE_BYTES
+#error "FMI2L_MAX_STATE_BYTES (the largest serialised state, fmu_src.fmi.state.MAX_STATE_BYTES) must be defined"
+#endif
 
 /* the phases of the FMI 2.0 co-simulation state machine an instance is in (stored in a state by number) */
 typedef enum { PHASE_INSTANTIATED, PHASE_INITIALIZATION, PHASE_STEP, PHASE_TERMINATED, PHASE_ERROR } Phase;

@@ -34,6 +34,7 @@ from fmu_src.fmi import model_description
 from fmu_src.fmi.build import write_fmu_archive
 from fmu_src.fmi.guard import GUARD_DIR, GUARD_HEADER, GUARD_SOURCE
 from fmu_src.fmi.slave import BaseSlave
+from fmu_src.fmi.state import MAX_STATE_BYTES
 from fmu_src.interface import (CONTROLLER_MODEL, MODELS as INTERFACE, PLANT_MODEL, REFERENCE_MAX_TIME,
                                REFERENCE_MODEL, Var)
 from fmu_src.outputs import Stop
@@ -56,6 +57,14 @@ GENERATION_TOOL = "fmu_src.native (C99 + FMI 2.0 co-simulation layer)"
 REFERENCE_KINDS = ("figure_eight", "circle")
 #: the MPC solver the native controller runs (fmu_src/native/mpc_codegen.py)
 NATIVE_MPC_SOLVER = "rti"
+#: the size of a String variable's buffer in the FMI layer, terminating NUL included (FMI2L_MAX_STRING)
+MAX_STRING = 128
+
+
+def layer_defines() -> dict[str, str]:
+    """The FMI layer's limits, given to the C compiler (fmi2_layer.h, fmi2_state.h): stated here and in
+    ``fmu_src.fmi.state`` only."""
+    return {"FMI2L_MAX_STRING": str(MAX_STRING), "FMI2L_MAX_STATE_BYTES": f"((size_t){MAX_STATE_BYTES})"}
 _C_ENUMS = {
     "type": {"Real": "FMI2L_REAL", "Integer": "FMI2L_INTEGER", "Boolean": "FMI2L_BOOLEAN", "String": "FMI2L_STRING"},
     "causality": {"parameter": "FMI2L_PARAMETER", "calculatedParameter": "FMI2L_CALCULATED_PARAMETER",
@@ -89,8 +98,9 @@ def _start(var: Var, starts: dict, model: str):
     if var.type == "Integer" and not FMI_INTEGER[0] <= int(value) <= FMI_INTEGER[1]:
         raise ScenarioError(f"{model}: the value {int(value)} of '{var.name}' does not fit the FMU's 32-bit Integer "
                             f"parameter (native kind)")
-    if var.type == "String" and len(str(value).encode("utf-8")) >= 128:
-        raise ScenarioError(f"{model}: the value of '{var.name}' is longer than the native FMU's 127 bytes")
+    if var.type == "String" and len(str(value).encode("utf-8")) >= MAX_STRING:
+        raise ScenarioError(f"{model}: the value of '{var.name}' is longer than the native FMU's {MAX_STRING - 1} "
+                            f"bytes")
     return value
 
 
@@ -148,7 +158,8 @@ def fmi_headers() -> Path:
 
 def _guid(name: str, xml_without_guid: bytes, files: list[Path]) -> str:
     h = hashlib.sha256()
-    for part in (b"native", name.encode(), " ".join(FLAGS).encode(), xml_without_guid):
+    defines = " ".join(f"{k}={v}" for k, v in sorted(layer_defines().items()))
+    for part in (b"native", name.encode(), " ".join(FLAGS).encode(), defines.encode(), xml_without_guid):
         h.update(len(part).to_bytes(8, "little") + part)
     for path in sorted(files, key=lambda p: p.name):
         h.update(path.name.encode() + b"\0" + hashlib.sha256(path.read_bytes()).digest())
@@ -197,7 +208,7 @@ def build_model(name: str, starts: dict, designs: dict, work: Path, out_dir: Pat
     headers = sorted(NATIVE_DIR.glob("*.h")) + [GUARD_HEADER] + sorted(folder.glob("*.h"))
     guid = _guid(name, xml0, sources + headers)
     library = compile_shared(sources, folder / f"{name}.so", include_dirs=include_dirs,
-                             defines={"FMI2L_GUID": f'"{guid}"'}, quick=quick, link=link)
+                             defines={"FMI2L_GUID": f'"{guid}"', **layer_defines()}, quick=quick, link=link)
     files = {"modelDescription.xml": model_description.render(skeleton, model.variables, guid=guid, **render),
              f"binaries/linux64/{name}.so": library.read_bytes(),
              **{f"resources/{k}": v for k, v in resources.items()}}
