@@ -488,7 +488,8 @@ def campaign(runs: Runs) -> list[str]:
         keep = runs.work is not None and not runs.tiny
         folder = runs.work / "rti" if keep else Path(tmp) / "campaign"
         kept = check_out(folder, chosen, resume=True, root=None) if keep else None
-        if kept is not None and len(kept) == chosen.cases * len(chosen.variants):
+        read_back = kept is not None and len(kept) == chosen.cases * len(chosen.variants)
+        if read_back:
             # a finished campaign of --work, read back with the figures of the run that made it
             doc, rows = json.loads((folder / "campaign.json").read_text()), kept
         else:
@@ -497,7 +498,9 @@ def campaign(runs: Runs) -> list[str]:
     workers = doc["run"]["workers"]
     params = (f"`unicycle-cosim sweep default --workers {workers}{' --cases 4' if runs.tiny else ''}`, "
               f"{chosen.cases} cases of {chosen.stop_time:g} s, {doc['run']['wall_time_s'] / 60:.1f} min; rates "
-              f"with 95 % Wilson intervals")
+              f"with 95 % Wilson intervals"
+              + ("; read back from the campaign folder of `--work`, so the load below is the machine's when read, "
+                 "not during the run" if read_back else ""))
     return [measured("campaign", params, before, runs.tiny), "",
             *table(["figure", "measured"], _campaign_rows(doc, rows)),
             "", "The cases that are not ok (their reproducers are in the campaign folder's `reproducers/`):", "",
@@ -618,6 +621,11 @@ def mpc_campaign(runs: Runs) -> list[str]:
              *table(["figure", "rti (default)", "ipopt", "rti against ipopt"],
                     [[line["figure"], _cell(line["rti"]), _cell(line["ipopt"]), line["verdict"]]
                      for line in r["comparison"]])]
+    read = [name for name in ("rti", "ipopt") if r[name].get("read_back")]
+    if read:
+        walls = ", ".join(f"{name} {r[name]['wall_s'] / 60:.1f} min" for name in read)
+        lines += ["", f"Read back from the campaign folders of `--work` ({walls} of wall time when they ran): the solve "
+                      "times of those columns were measured then, not under the load above."]
     lines += ["", f"C loop master, native FMUs, cases run: {w['cases_run']}; worst controller `fmi2DoStep` "
                   f"{1e3 * w['worst_controller_do_step_s']:.3f} ms (case {w['worst_case']})."]
     return lines
