@@ -216,27 +216,26 @@ def _run_loop(slaves: dict[str, Slave], gauss_seidel: bool, n: int, step: float,
         if stop.requested:
             stop.check(f"at t = {t:.6g} s of {stop_time:g} s")
         source = latest if gauss_seidel else latest.copy()
-        for i, step_to, set_inputs, runs, get_outputs in sampled:
-            if set_inputs is not None:
-                values = []
-                for e, a, b in runs:
-                    values += source[e][a:b]
-                set_inputs(values)
-            step_to(t, step)
-            latest[i] = get_outputs()
+        _advance(sampled, source, latest, t, step)
         rows.append(row(t, latest))
         if k < n:
-            for i, step_to, set_inputs, runs, get_outputs in others:
-                if set_inputs is not None:
-                    values = []
-                    for e, a, b in runs:
-                        values += source[e][a:b]
-                    set_inputs(values)
-                step_to(t, step)
-                latest[i] = get_outputs()
+            _advance(others, source, latest, t, step)
         if progress is not None and k % every == 0:
             progress(t, stop_time)
     return time.perf_counter() - t0
+
+
+def _advance(plan, source: list, latest: list, t: float, step: float) -> None:
+    """Step each element of ``plan`` from ``t`` by ``step`` in order: its inputs set from the outputs in ``source``,
+    its new outputs into ``latest`` (``source is latest``: Gauss-Seidel, each sees the ones stepped before it)."""
+    for i, step_to, set_inputs, runs, get_outputs in plan:
+        if set_inputs is not None:
+            values = []
+            for e, a, b in runs:
+                values += source[e][a:b]
+            set_inputs(values)
+        step_to(t, step)
+        latest[i] = get_outputs()
 
 
 def _runs(connections, at: dict) -> list[tuple[int, int, int]]:
