@@ -66,7 +66,7 @@ from orchestrator import inprocess, sweep_report
 from orchestrator.campaign import Campaign, load
 from orchestrator.results import read_csv
 from orchestrator.summary import mpc_solve_times, summarise
-from orchestrator.sweep import check_out, sweep
+from orchestrator.sweep import finished_or_swept
 
 VARIANT = "corrected"
 #: a case's fields that ``--set`` gives the native FMUs; the rest of its scenario must be the paper scenario's
@@ -98,17 +98,13 @@ def ipopt_campaign(campaign: Campaign) -> Campaign:
 
 def run_campaign(campaign: Campaign, workers: int, folder: Path) -> tuple[list[dict], dict]:
     """The campaign's rows and its figures (``campaign_figures``), swept into ``folder``.  A folder that already
-    holds the whole campaign (``--work``; ``orchestrator.sweep.check_out`` checks it is the same campaign) is read
-    back, with the wall times of the run that made it; one that holds part of it is resumed."""
-    kept = check_out(folder, campaign, resume=True, root=None)
-    if kept is not None and len(kept) == campaign.cases * len(campaign.variants):
-        rows, run = kept, json.loads((folder / "campaign.json").read_text())["run"]
-    else:
-        result = sweep(campaign, folder, workers=workers, resume=True)
-        rows, run = result.rows, result.document["run"]
+    holds the whole campaign (``--work``) is read back, with the wall times of the run that made it; one that holds
+    part of it is resumed (``orchestrator.sweep.finished_or_swept``, which checks it is the same campaign)."""
+    document, rows, read_back = finished_or_swept(campaign, folder, workers)
+    run = document["run"]
     figures = campaign_figures(campaign, rows)
     figures.update({"wall_s": round(run["wall_time_s"], 1), "cases_wall_s": round(run["cases_wall_s"], 1),
-                    "read_back": rows is kept})
+                    "read_back": read_back})
     return rows, figures
 
 

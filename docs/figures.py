@@ -63,7 +63,7 @@ from orchestrator.plots import plot_all  # noqa: E402
 from orchestrator.cosim import DEFAULT_FMU_DIRS  # noqa: E402
 from orchestrator.results import COLUMNS, read_csv  # noqa: E402
 from orchestrator.summary import run_label, summarise  # noqa: E402
-from orchestrator.sweep import check_out, sweep  # noqa: E402
+from orchestrator.sweep import finished_or_swept  # noqa: E402
 
 MARKER = re.compile(r"(<!-- figures:(?P<name>[a-z0-9-]+) -->\n)(?P<body>.*?)(?=<!-- /figures -->)", re.S)
 VARIANTS = ("corrected", "paper", "paper-published")
@@ -487,14 +487,7 @@ def campaign(runs: Runs) -> list[str]:
     with tempfile.TemporaryDirectory(prefix="figures-campaign-") as tmp:
         keep = runs.work is not None and not runs.tiny
         folder = runs.work / "rti" if keep else Path(tmp) / "campaign"
-        kept = check_out(folder, chosen, resume=True, root=None) if keep else None
-        read_back = kept is not None and len(kept) == chosen.cases * len(chosen.variants)
-        if read_back:
-            # a finished campaign of --work, read back with the figures of the run that made it
-            doc, rows = json.loads((folder / "campaign.json").read_text()), kept
-        else:
-            result = sweep(chosen, folder, workers=2, resume=keep)
-            doc, rows = result.document, result.rows
+        doc, rows, read_back = finished_or_swept(chosen, folder, workers=2)
     workers = doc["run"]["workers"]
     params = (f"`unicycle-cosim sweep default --workers {workers}{' --cases 4' if runs.tiny else ''}`, "
               f"{chosen.cases} cases of {chosen.stop_time:g} s, {doc['run']['wall_time_s'] / 60:.1f} min; rates "

@@ -27,6 +27,7 @@ replaced by a rename when complete.
 from __future__ import annotations
 
 import contextlib
+import json
 import logging
 import math
 import os
@@ -383,6 +384,17 @@ def _lost(key: tuple[int, str], future) -> dict:
 
 
 _ADDRESS = re.compile(r"(?:(?:tcp|tls)://)?(?:[A-Za-z0-9._-]+|\[[0-9A-Fa-f:.]+\]):[0-9]{1,5}")
+
+
+def finished_or_swept(campaign: Campaign, out: Path, workers: int | None = None) -> tuple[dict, list[dict], bool]:
+    """(``campaign.json`` document, rows, read back?) of ``campaign`` in the folder ``out``: a folder that already
+    holds the whole campaign (``check_out`` checks it is the same one) is read back, with the figures of the run
+    that made it; otherwise the campaign is swept into it on ``workers``, resuming what it holds."""
+    kept = check_out(Path(out), campaign, resume=True, root=None)
+    if kept is not None and len(kept) == campaign.cases * len(campaign.variants):
+        return json.loads((Path(out) / report.DOCUMENT_FILE).read_text()), kept, True
+    result = sweep(campaign, out, workers=workers, resume=True)
+    return result.document, result.rows, False
 
 
 def check_scheduler(address: str) -> None:

@@ -34,6 +34,8 @@ VOLATILE_COLUMNS = ("wall_time_s", "mpc.solve_time_median_s", "mpc.solve_time_p9
 #: summary fields not repeated in the table (the case's scenario name; its variant and engine have their columns)
 _SKIPPED = {"scenario", "variant", "tracking.verdict"}
 _Z95 = 1.959963984540054
+#: the campaign's report document
+DOCUMENT_FILE = "campaign.json"
 #: the figures whose percentiles over the cases campaign.json gives
 PERCENTILE_FIGURES = ("tracking.settling_time_0.05", "tracking.settling_time_0.01", "tracking.final_error_norm",
                       "tracking.max_error_norm_last_10s", "mpc.solve_time_median_s", "mpc.solve_time_max_s",
@@ -437,4 +439,4 @@ def write_plots(folder: Path, campaign: Campaign, rows: list[dict], worst: tuple
 
 
 def write_document(folder: Path, doc: dict) -> None:
-    write_file(folder, "campaign.json", lambda p: Path(p).write_text(json.dumps(doc, indent=2) + "\n"))
+    write_file(folder, DOCUMENT_FILE, lambda p: Path(p).write_text(json.dumps(doc, indent=2) + "\n"))
