@@ -15,7 +15,8 @@ reference at t_k and its outputs become the command held over [t_k, t_k + h), th
 (v, omega).  Stepping controller -> plant -> reference in sequence is therefore the Gauss-Seidel master (no
 delay); stepping all three in parallel is the Jacobi master (the plant applies each command one step late).
 
-Only the standard library is needed here, so that every layer can read it.
+Only the standard library and ``fmu_src.validation`` (which imports nothing of the project: the limits d_max and
+substeps are stated there) are needed here, so that every layer can read it.
 """
 
 from __future__ import annotations
