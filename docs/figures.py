@@ -57,7 +57,7 @@ from fmu_src.design import PUBLISHED, design  # noqa: E402
 from fmu_src.polytope import sinc_minimum  # noqa: E402
 from fmu_src.scenario import Scenario  # noqa: E402
 from fmu_src.interface import OUTPUTS, REFERENCE  # noqa: E402
-from orchestrator.api import run  # noqa: E402
+from orchestrator.api import USER_ERRORS, run  # noqa: E402
 from orchestrator.campaign import load as load_campaign  # noqa: E402
 from orchestrator.plots import plot_all  # noqa: E402
 from orchestrator.cosim import DEFAULT_FMU_DIRS  # noqa: E402
@@ -756,8 +756,11 @@ def main(argv=None) -> int:
         where = locate(args.pages, names)
     except ValueError as exc:
         ap.exit(2, f"figures.py: {exc}\n")
-    regenerate(where, Runs(fmu_dir=args.fmu_dir, tiny=args.tiny, pages=args.pages, work=args.work),
-               log=lambda s: print(s, file=sys.stderr))
+    try:
+        regenerate(where, Runs(fmu_dir=args.fmu_dir, tiny=args.tiny, pages=args.pages, work=args.work),
+                   log=lambda s: print(s, file=sys.stderr))
+    except USER_ERRORS as exc:  # e.g. a --work or FMU folder holding files the tool did not write
+        ap.exit(2, f"figures.py: {exc}\n")
     return 0
 
 

@@ -108,3 +108,20 @@ def test_a_marker_of_an_unknown_block_is_refused(tmp_path):
     proc = subprocess.run([sys.executable, str(SCRIPT), "--pages", str(tmp_path), "--only", "design-numbers"],
                           cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 2 and "no-such-block" in proc.stderr, (proc.returncode, proc.stderr)
+
+
+def test_a_work_folder_holding_someones_files_is_refused_in_one_line(tmp_path):
+    """``--work DIR`` whose ``rti/`` holds a file the tool did not write: exit 2, one line naming the folder, the
+    file and the page left as they were."""
+    (tmp_path / "docs").mkdir()
+    page = "<!-- figures:campaign -->\nold\n<!-- /figures -->\n"
+    (tmp_path / "README.md").write_text(page)
+    theirs = tmp_path / "work" / "rti" / "notes.txt"
+    theirs.parent.mkdir(parents=True)
+    theirs.write_text("mine\n")
+    proc = subprocess.run([sys.executable, str(SCRIPT), "--pages", str(tmp_path), "--only", "campaign", "--work",
+                           str(tmp_path / "work")], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    errors = [line for line in proc.stderr.splitlines() if not line.startswith("figures: ")]
+    assert proc.returncode == 2 and len(errors) == 1 and str(theirs.parent) in errors[0], proc.stderr
+    assert theirs.read_text() == "mine\n" and sorted(p.name for p in theirs.parent.iterdir()) == ["notes.txt"]
+    assert (tmp_path / "README.md").read_text() == page
